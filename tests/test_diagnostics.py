@@ -171,3 +171,22 @@ def test_reply_carries_leg_diagnostics_and_flags_a_straight_leg(router, tmp_path
     finally:
         client.close()
         app.close()
+
+
+@pytest.mark.parametrize("name", ["go1", "solo12", "talos", "planar3"])
+def test_batched_diagnostics_match_one_svd_per_leg_and_reuse_given_kinematics(name):
+    """The batched path (one stacked Jacobian, one SVD) gives each leg's own SVD figures, and
+    kinematics handed in (as solve() does) give the same answer as computing them afresh."""
+    r = load_robot(name)
+    rng = np.random.default_rng(7)
+    for _ in range(5):
+        q = r.random_q(rng, margin=0.05)
+        config = Configuration(r, q)
+        got = leg_diagnostics(r, q)
+        assert leg_diagnostics(r, q, config.data) == got
+        for d, foot in zip(got, r.feet):
+            s = np.linalg.svd(config.jacobian(foot)[np.ix_(list(r.foot_axes), r.leg_v(foot))], compute_uv=False)
+            assert d.foot == foot
+            assert d.manipulability == pytest.approx(float(np.prod(s)), rel=1e-12, abs=1e-15)
+            assert d.min_singular_value == pytest.approx(float(s[-1]), rel=1e-12, abs=1e-15)
+            assert d.near_singular == bool(s[-1] < NEAR_SINGULAR_RATIO * s[0])

@@ -25,7 +25,7 @@ values), so it depends on the leg's own joints only.
 from __future__ import annotations
 
 import threading
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
@@ -36,8 +36,7 @@ NEAR_SINGULAR_RATIO = 0.05
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
-@dataclass(frozen=True)
-class LegDiagnostics:
+class LegDiagnostics(NamedTuple):
     foot: str
     manipulability: float
     min_singular_value: float
@@ -89,16 +88,47 @@ def total_manipulability(robot: Robot, q: np.ndarray) -> float:
     return float(sum(manipulability(robot, q, f, data) for f in robot.feet))
 
 
-def leg_diagnostics(robot: Robot, q: np.ndarray) -> list[LegDiagnostics]:
-    """One :class:`LegDiagnostics` per foot of ``robot`` at configuration ``q``."""
-    data = _compute(robot, q)
-    jacobians = [leg_jacobian(robot, data, foot) for foot in robot.feet]
-    if jacobians and all(J.shape == jacobians[0].shape for J in jacobians):
-        values = list(np.linalg.svd(np.stack(jacobians), compute_uv=False))  # one batched SVD
-    else:
-        values = [singular_values(J) for J in jacobians]
+class _Stacked:
+    """Every leg block of a robot whose legs all have the same shape, gathered from one stacked
+    frame Jacobian with one ``take`` (memoised on the robot)."""
+
+    def __init__(self, robot: Robot):
+        self.fids = [robot.frame_id(f) for f in robot.feet]
+        nv = robot.model.nv
+        self.buf = np.empty((6 * len(self.fids), nv))
+        rows, cols = zip(*(_leg_index(robot, f)[1] for f in robot.feet))
+        self.gather = np.stack([(6 * k + r) * nv + c for k, (r, c) in enumerate(zip(rows, cols))])  # (legs, m, n) flat indices
+
+    @staticmethod
+    def of(robot: Robot) -> "_Stacked | None":
+        memo = robot.__dict__
+        if "_leg_stack_memo" not in memo:
+            shapes = {(len(robot.foot_axes), len(robot.leg_v(f))) for f in robot.feet}
+            memo["_leg_stack_memo"] = _Stacked(robot) if len(shapes) == 1 and robot.feet else None
+        return memo["_leg_stack_memo"]
+
+
+def leg_diagnostics(robot: Robot, q: np.ndarray, data: pin.Data | None = None) -> list[LegDiagnostics]:
+    """One :class:`LegDiagnostics` per foot of ``robot`` at configuration ``q``.
+
+    ``data``, when given, must hold the kinematics at ``q`` (``computeJointJacobians`` and frame
+    placements, as a :class:`~wbik.core.configuration.Configuration` leaves them): they are then
+    not computed again.
+    """
+    data = data if data is not None else _compute(robot, q)
+    stacked = _Stacked.of(robot)
+    if stacked is not None:
+        model = robot.model
+        np.concatenate([pin.getFrameJacobian(model, data, f, _LWA) for f in stacked.fids], out=stacked.buf)
+        values = np.linalg.svd(stacked.buf.take(stacked.gather), compute_uv=False)  # one batched SVD, (legs, k)
+        if values.shape[1] == 0:
+            return [LegDiagnostics(f, 1.0, 0.0, True) for f in robot.feet]
+        s_max, s_min = values[:, 0], values[:, -1]
+        near = (s_min < NEAR_SINGULAR_RATIO * s_max) | (s_max == 0.0)
+        return [LegDiagnostics(*row) for row in zip(robot.feet, values.prod(axis=1).tolist(), s_min.tolist(), near.tolist())]
     out = []
-    for foot, s in zip(robot.feet, values):
+    for foot in robot.feet:
+        s = singular_values(leg_jacobian(robot, data, foot))
         s_max = float(s[0]) if s.size else 0.0
         s_min = float(s[-1]) if s.size else 0.0
         out.append(LegDiagnostics(foot, float(np.prod(s)), s_min, bool(s_min < NEAR_SINGULAR_RATIO * s_max) or s_max == 0.0))

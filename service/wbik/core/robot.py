@@ -182,13 +182,25 @@ class Robot:
     def n_joints(self) -> int:
         return len(self.joint_names)
 
+    @property
+    def _frame_ids(self) -> dict[str, int]:
+        """Frame name → id (memoised); -1 for a name several frames share (a joint and its body)."""
+        ids = self.__dict__.get("_frame_ids_memo")
+        if ids is None:
+            ids = {}
+            for i, f in enumerate(self.model.frames):
+                ids[f.name] = -1 if f.name in ids else i
+            self.__dict__["_frame_ids_memo"] = ids
+        return ids
+
     def frame_id(self, frame: str) -> int:
-        if not self.model.existFrame(frame):
+        fid = self._frame_ids.get(frame)
+        if fid is None:
             raise KeyError(f"robot {self.name!r} has no frame {frame!r}")
-        return self.model.getFrameId(frame)
+        return fid if fid >= 0 else self.model.getFrameId(frame)  # pinocchio's own answer (or error) for a shared name
 
     def has_frame(self, frame: str) -> bool:
-        return self.model.existFrame(frame)
+        return frame in self._frame_ids
 
     def require_floating(self, what: str = "a base task") -> None:
         """Raise ValueError when the robot has a fixed base (it has no base pose to command)."""
@@ -216,11 +228,26 @@ class Robot:
 
     def clip(self, q: np.ndarray) -> np.ndarray:
         """Clamp the actuated joints into their limits and renormalise the base quaternion (if any)."""
-        q = q.copy()
-        q[self.idx_q] = np.clip(q[self.idx_q], self.q_min, self.q_max)
+        q = np.array(q, dtype=float)  # a copy
+        sel = self._q_select
+        j = q[sel]  # a view when the joints are contiguous in q (every model here)
+        np.minimum(np.maximum(j, self.q_min, out=j), self.q_max, out=j)
+        if type(sel) is not slice:
+            q[sel] = j
         if self.floating:
-            q[3:7] /= np.linalg.norm(q[3:7])
+            quat = q[3:7]
+            quat /= math.sqrt(float(quat @ quat))
         return q
+
+    @property
+    def _q_select(self):
+        """``idx_q`` as a slice when the joints are contiguous in q (so ``q[sel]`` is a view)."""
+        sel = self.__dict__.get("_q_select_memo")
+        if sel is None:
+            iq = self.idx_q
+            contiguous = len(iq) > 0 and bool(np.all(np.diff(iq) == 1))
+            sel = self.__dict__["_q_select_memo"] = slice(int(iq[0]), int(iq[-1]) + 1) if contiguous else iq
+        return sel
 
     def random_q(self, rng: np.random.Generator, margin: float = 0.0) -> np.ndarray:
         """A configuration with the base at the standing pose and joints uniform within limits.

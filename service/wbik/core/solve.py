@@ -88,6 +88,7 @@ class _Evaluator:
         self.tracked = [t for t in tasks if t.tracked]
         self.names = [t.name for t in self.tracked]
         self.data = thread_data(robot, "solve")
+        self.last_q = None
         self.fast = options.method == "qp"
         self._cost = None
         self.has_regularisation = any(isinstance(t, PostureTask) for t in tasks)
@@ -156,6 +157,7 @@ class _Evaluator:
     def evaluate(self, q: np.ndarray) -> tuple[Configuration, np.ndarray, float]:
         """(config, residual per tracked task, weighted tracked cost) at q."""
         config = Configuration(self.robot, q, self.data)
+        self.last_q = q  # self.data holds the kinematics at this q until the next evaluate
         if self.fast:
             s = self.stepper
             s._fill(config)
@@ -196,6 +198,7 @@ class _Evaluator:
                 return solve_ik(config, self.tasks, self.limits, self.options.damping, self.options.backend)
         from .methods import METHODS
 
+        self.last_q = None  # a method may compute kinematics elsewhere in self.data
         return METHODS[self.options.method].step(config, self.active_tasks(), self.limits, self.options, self.cost_fn())
 
 
@@ -425,5 +428,7 @@ def solve(robot: Robot, problem: IKProblem) -> IKResult:
             message += f" (after {restarts} restart{'s' if restarts > 1 else ''})"
     elif restarts:
         message = f"converged after {restarts} restart{'s' if restarts > 1 else ''}"
-    diagnostics = leg_diagnostics(robot, best.q)  # part of the answer, so inside the timed span
+    # part of the answer, so inside the timed span; from the kinematics at best.q when the last
+    # evaluation was there (the usual case), instead of computing them again
+    diagnostics = leg_diagnostics(robot, best.q, ev.data if ev.fast and ev.last_q is best.q else None)
     return IKResult(q=best.q, status=best.status, iterations=iterations, residuals=residuals, solve_time_s=time.perf_counter() - t0, message=message, restarts=restarts, cost=best.cost, diagnostics=diagnostics)
