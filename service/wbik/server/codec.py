@@ -62,21 +62,25 @@ def _finite(values, field: str, rid: str) -> np.ndarray:
 
 
 def _vec3(v: common_pb2.Vec3, field: str, rid: str) -> np.ndarray:
-    arr = _finite((v.x, v.y, v.z), field, rid)
-    if not (abs(v.x) <= MAX_COORDINATE and abs(v.y) <= MAX_COORDINATE and abs(v.z) <= MAX_COORDINATE):
-        raise RequestError(Code.ERROR_CODE_OUT_OF_RANGE, f"{field} = {arr.tolist()} is beyond ±{MAX_COORDINATE:g} m", field, rid)
-    return arr
+    x, y, z = v.x, v.y, v.z
+    m = MAX_COORDINATE
+    if -m <= x <= m and -m <= y <= m and -m <= z <= m:  # False for NaN: one test for the common case
+        return np.array((x, y, z))
+    arr = _finite((x, y, z), field, rid)
+    raise RequestError(Code.ERROR_CODE_OUT_OF_RANGE, f"{field} = {arr.tolist()} is beyond ±{MAX_COORDINATE:g} m", field, rid)
 
 
 def _quat(q: common_pb2.Quaternion, field: str, rid: str) -> np.ndarray | None:
     """Unit quaternion (x, y, z, w), or None when all four are zero (unset)."""
-    arr = _finite((q.x, q.y, q.z, q.w), field, rid)
-    n = math.sqrt(q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w)
+    x, y, z, w = q.x, q.y, q.z, q.w
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z) and math.isfinite(w)):
+        _finite((x, y, z, w), field, rid)
+    n = math.sqrt(x * x + y * y + z * z + w * w)
     if n == 0.0:
         return None
     if not 1e-3 < n < 1e3:
         raise RequestError(Code.ERROR_CODE_INVALID_ARGUMENT, f"{field} has norm {n:.3g}; send a unit quaternion", field, rid)
-    return arr / n
+    return np.array((x / n, y / n, z / n, w / n))
 
 
 def _weight(w: float, field: str, rid: str) -> float:
@@ -89,7 +93,26 @@ def _weight(w: float, field: str, rid: str) -> float:
     return w if w > 0 else 1.0
 
 
+_OPTIONS_CACHE: dict[bytes, IKOptions] = {}
+_OPTIONS_CACHE_SIZE = 64
+
+
 def _options(o: solve_pb2.SolveOptions, rid: str) -> IKOptions:
+    """The request's options, validated. A client sends the same options request after request,
+    so what a given encoding validates to is remembered (a copy is handed out each time)."""
+    key = o.SerializeToString()  # same fields → same bytes (proto3 scalars, in field order)
+    hit = _OPTIONS_CACHE.get(key)
+    if hit is None:
+        hit = _validate_options(o, rid)  # raises for bad options: nothing is remembered then
+        if len(_OPTIONS_CACHE) >= _OPTIONS_CACHE_SIZE:
+            _OPTIONS_CACHE.clear()
+        _OPTIONS_CACHE[key] = hit
+    opts = object.__new__(IKOptions)  # a shallow copy (copy.copy costs 3× more)
+    opts.__dict__.update(hit.__dict__)
+    return opts
+
+
+def _validate_options(o: solve_pb2.SolveOptions, rid: str) -> IKOptions:
     opts = IKOptions()
     method = o.method or "qp"
     if method not in METHODS:
@@ -210,6 +233,9 @@ def _seed(robot: Robot, seed: common_pb2.Configuration, rid: str) -> tuple[np.nd
     return q, note
 
 
+_FOOT_FIELDS = [(f"feet[{k}].position", f"feet[{k}].weight") for k in range(32)]
+
+
 def request_to_problem(robot: Robot, req: solve_pb2.SolveRequest) -> tuple[IKProblem, str]:
     """Validate a decoded request against ``robot``; return the problem and any note for the reply."""
     rid = req.request_id
@@ -222,13 +248,14 @@ def request_to_problem(robot: Robot, req: solve_pb2.SolveRequest) -> tuple[IKPro
     feet: list[FrameTarget] = []
     seen: set[str] = set()
     for k, t in enumerate(req.feet):
-        field = f"feet[{k}]"
-        if not robot.has_frame(t.frame):
-            raise RequestError(Code.ERROR_CODE_UNKNOWN_FRAME, f"robot {robot.name!r} has no frame {t.frame!r}; its feet are {list(robot.feet)}", field + ".frame", rid)
-        if t.frame in seen:
-            raise RequestError(Code.ERROR_CODE_INVALID_ARGUMENT, f"frame {t.frame!r} has two targets", field + ".frame", rid)
-        seen.add(t.frame)
-        feet.append(FrameTarget(t.frame, _vec3(t.position, field + ".position", rid), _weight(t.weight, field + ".weight", rid)))
+        frame = t.frame
+        if not robot.has_frame(frame):
+            raise RequestError(Code.ERROR_CODE_UNKNOWN_FRAME, f"robot {robot.name!r} has no frame {frame!r}; its feet are {list(robot.feet)}", f"feet[{k}].frame", rid)
+        if frame in seen:
+            raise RequestError(Code.ERROR_CODE_INVALID_ARGUMENT, f"frame {frame!r} has two targets", f"feet[{k}].frame", rid)
+        seen.add(frame)
+        fields = _FOOT_FIELDS[k] if k < len(_FOOT_FIELDS) else (f"feet[{k}].position", f"feet[{k}].weight")
+        feet.append(FrameTarget(frame, _vec3(t.position, fields[0], rid), _weight(t.weight, fields[1], rid)))
     base = None
     if req.HasField("base") and not robot.floating:
         raise RequestError(Code.ERROR_CODE_INVALID_ARGUMENT, f"robot {robot.name!r} has a fixed base: no base target", "base", rid)
