@@ -28,6 +28,10 @@ def zenoh_args(p: argparse.ArgumentParser, *, server: bool) -> None:
     g.add_argument("--zenoh-config", metavar="FILE", help="a Zenoh json5 config file; the flags above override it")
 
 
+def _busy_poll(args) -> dict:
+    return {} if args.busy_poll_us is None else {"busy_poll_s": max(0.0, args.busy_poll_us) * 1e-6}
+
+
 def cmd_serve(args) -> int:
     from wbik.server.app import AppOptions, ServiceApp
     from wbik.server.zenoh_config import ZenohOptions
@@ -39,7 +43,7 @@ def cmd_serve(args) -> int:
 
     mode = args.mode or ("peer" if args.connect else "router")
     security, safety = serve_security_options(args)
-    opts = AppOptions(robot=args.robot, namespace=args.namespace, zenoh=ZenohOptions(mode=mode, listen=args.listen, connect=args.connect, config_file=args.zenoh_config, security=security), log_dir=None if args.no_log else args.log_dir, log_path=args.log, **serve_log_options(args), **serve_stream_options(args), **safety)
+    opts = AppOptions(robot=args.robot, namespace=args.namespace, zenoh=ZenohOptions(mode=mode, listen=args.listen, connect=args.connect, config_file=args.zenoh_config, security=security), log_dir=None if args.no_log else args.log_dir, log_path=args.log, **_busy_poll(args), **serve_log_options(args), **serve_stream_options(args), **safety)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
@@ -106,6 +110,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--log-dir", default="logs", help="where logs/<start time>.mcap goes (default logs)")
     s.add_argument("--log", help="explicit MCAP path")
     s.add_argument("--no-log", action="store_true", help="do not write an MCAP log")
+    s.add_argument("--busy-poll-us", type=float, default=None, metavar="US",
+                   help="after each reply the solve worker polls for the next request this long before it sleeps "
+                        "(default 1000; 0: off, least CPU; see README, Performance)")
     importlib.import_module("wbik_client.logcmd").serve_log_args(s)
     importlib.import_module("wbik_client.walk").serve_stream_args(s)
     importlib.import_module("wbik.server.security").serve_security_args(s)

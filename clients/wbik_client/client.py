@@ -1,4 +1,10 @@
-"""A blocking client for ``wbik/<robot>/solve``."""
+"""A blocking client for ``wbik/<robot>/solve``.
+
+While it waits for a reply the client polls for it for ``busy_wait_s`` (default 2 ms) before it
+sleeps, as the service polls for requests: the calling thread stays on an awake, warm CPU, which
+on a VM takes ~100 µs off a round trip whose solve lasts more than ~200 µs. Pass
+``busy_wait_s=0`` to sleep at once (no CPU spent waiting).
+"""
 
 from __future__ import annotations
 
@@ -12,6 +18,7 @@ import numpy as np
 import zenoh
 
 from wbik.server import keyexprs
+from wbik.server.busy_poll import receive
 from wbik.server.zenoh_config import client_config
 from wbik.v1 import common_pb2, solve_pb2
 
@@ -74,12 +81,17 @@ def make_request(
 _ids = itertools.count(1)
 
 
+DEFAULT_BUSY_WAIT_S = 0.002
+
+
 class WbikClient:
     """``WbikClient("go1").solve(feet={...})`` → SolveReply; raises WbikError / ServiceUnavailable."""
 
-    def __init__(self, robot: str = "go1", *, connect: list[str] | None = None, config_file: str | None = None, session: zenoh.Session | None = None, timeout: float = 2.0, namespace: str | None = None):
+    def __init__(self, robot: str = "go1", *, connect: list[str] | None = None, config_file: str | None = None, session: zenoh.Session | None = None, timeout: float = 2.0, namespace: str | None = None,
+                 busy_wait_s: float = DEFAULT_BUSY_WAIT_S):
         self.robot = robot
         self.timeout = timeout
+        self.busy_wait_s = max(0.0, float(busy_wait_s))  # poll for the reply this long before sleeping
         self.namespace = keyexprs.check_robot_name(namespace or robot)  # wbik/<namespace>/...: one per robot of a fleet
         self.key = keyexprs.solve(self.namespace)
         self._own = session is None
@@ -90,20 +102,22 @@ class WbikClient:
         if not (isinstance(timeout, (int, float)) and 0 < timeout < float("inf")):
             raise ValueError(f"timeout must be a positive number of seconds, got {timeout!r}")
         replies = self.session.get(self.key, payload=request.SerializeToString(), timeout=timeout)
-        for reply in replies:
-            if reply.ok is not None:
-                msg = solve_pb2.SolveReply()
-                msg.ParseFromString(reply.ok.payload.to_bytes())
-                return msg
-            err = solve_pb2.ErrorReply()
-            try:
-                err.ParseFromString(reply.err.payload.to_bytes())
-            except Exception:  # not an ErrorReply: Zenoh's own error, e.g. b"Timeout" when a matching service did not answer in time
-                err.code = 0
-            if err.code == 0:
-                break
-            raise WbikError(err)
-        raise ServiceUnavailable(self.key, timeout)
+        try:
+            reply = receive(replies, self.busy_wait_s)  # the first reply is the answer
+        except zenoh.ZError:  # the get ended without a reply: no service matched the key
+            raise ServiceUnavailable(self.key, timeout) from None
+        if reply.ok is not None:
+            msg = solve_pb2.SolveReply()
+            msg.ParseFromString(reply.ok.payload.to_bytes())
+            return msg
+        err = solve_pb2.ErrorReply()
+        try:
+            err.ParseFromString(reply.err.payload.to_bytes())
+        except Exception:  # not an ErrorReply: Zenoh's own error, e.g. b"Timeout" when a matching service did not answer in time
+            err.code = 0
+        if err.code == 0:
+            raise ServiceUnavailable(self.key, timeout)
+        raise WbikError(err)
 
     def solve(self, feet=None, base=None, seed=None, *, timeout: float | None = None, **kwargs) -> solve_pb2.SolveReply:
         return self.call(make_request(feet, base, seed, robot=self.robot, **kwargs), timeout)

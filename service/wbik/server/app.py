@@ -14,7 +14,7 @@ from wbik.core import load_robot
 from .mcaplog.recovery import RecoveryReport, recover_directory, rescue
 from .mcaplog.visuals import VisualChannels
 from .mcap_log import McapLog, default_log_path
-from .service import IKService
+from .service import DEFAULT_BUSY_POLL_S, IKService
 from .stream import StreamOptions, StreamService
 from .zenoh_config import ZenohOptions
 
@@ -37,6 +37,7 @@ class AppOptions:
     log_recover: bool = True              # on start, recover unfinished logs left in log_dir by an earlier run
     stream: StreamOptions | None = None   # the walking control loop (cmd/base → joints, state); None: off
     workspace: str | None = None          # JSON file of per-foot workspace boxes (server/workspace.py); None: no fence
+    busy_poll_s: float = DEFAULT_BUSY_POLL_S  # the solve worker polls this long for the next query before it sleeps (0: off)
 
 
 def _workspace(spec):
@@ -66,7 +67,7 @@ class ServiceApp:
             path = Path(options.log_path) if options.log_path else default_log_path(options.log_dir)
             self.mcap = McapLog(path, flush_interval=options.flush_interval, queue_size=options.log_queue_size, max_bytes=options.log_max_bytes, max_duration=options.log_max_duration,
                                 metadata={"version": __version__, "robot": self.robot.name, "urdf": str(self.robot.urdf_path)})
-        self.service = IKService(self.session, self.robot, self.mcap, namespace=options.namespace, workspace=_workspace(options.workspace))
+        self.service = IKService(self.session, self.robot, self.mcap, namespace=options.namespace, workspace=_workspace(options.workspace), busy_poll_s=options.busy_poll_s)
         if self.mcap is not None and options.log_visuals:
             VisualChannels(self.robot, self.mcap, prefix=f"/wbik/{self.service.namespace}", max_rate=options.log_visual_rate)
         self.stream: StreamService | None = None

@@ -23,6 +23,7 @@ from wbik.v1 import solve_pb2
 
 from . import codec, keyexprs
 from .errors import Code, RequestError
+from .busy_poll import receive
 from .mcap_log import McapLog
 
 log = logging.getLogger("wbik.service")
@@ -97,11 +98,24 @@ class SolveHandler:
                 taps.append(entry)
 
 
-class IKService:
-    """One robot's solve queryable and liveliness token on a Zenoh session, served by a worker thread."""
+DEFAULT_BUSY_POLL_S = 0.001
 
-    def __init__(self, session: zenoh.Session, robot: Robot, mcap: McapLog | None = None, *, instance: str | None = None, namespace: str | None = None, workspace=None):
+
+class IKService:
+    """One robot's solve queryable and liveliness token on a Zenoh session, served by a worker thread.
+
+    Between requests the worker busy-polls the query channel for ``busy_poll_s`` (default 1 ms)
+    before it blocks on it. A client that asks again within that window (a control loop at
+    ≥ 1 kHz, or back-to-back requests) finds a worker that is running and a CPU that is awake:
+    on a VM a CPU left idle for a few hundred microseconds is halted, and waking it and refilling
+    its caches cost more than the solve itself. The poll gives up the GIL at every turn, so the
+    log writer and the stream loop are not held up; 0 turns it off (see ``busy_poll.py``).
+    """
+
+    def __init__(self, session: zenoh.Session, robot: Robot, mcap: McapLog | None = None, *, instance: str | None = None, namespace: str | None = None, workspace=None,
+                 busy_poll_s: float = DEFAULT_BUSY_POLL_S):
         self.session = session
+        self.busy_poll_s = max(0.0, float(busy_poll_s))
         self.robot = robot
         self.mcap = mcap
         self.instance = instance or uuid.uuid4().hex[:12]
@@ -126,7 +140,7 @@ class IKService:
         channel = self._queryable.handler
         while not self._stopping.is_set():
             try:
-                query = channel.recv()
+                query = receive(channel, self.busy_poll_s)
             except Exception:  # the queryable was undeclared (channel closed): we are shutting down
                 break
             with query:
