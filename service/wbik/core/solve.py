@@ -164,7 +164,7 @@ class _Evaluator:
             if self._simple:
                 EF = s._EF
                 we = self._we
-                return config, np.sqrt(np.einsum("ij,ij->i", EF, EF)), 0.5 * float(we @ we)
+                return config, np.sqrt(np.add.reduce(EF * EF, axis=1)), 0.5 * float(we @ we)
             res = np.empty(len(self.tracked))
             if len(self._frame_idx):
                 EF = s._EF[self._frame_idx]
@@ -363,7 +363,7 @@ def _problem_key(robot: Robot, problem: IKProblem):
 def _retarget(tasks: list[Task], problem: IKProblem) -> None:
     """Move the targets of tasks built by :func:`build_tasks` for a problem of the same key."""
     for task, t in zip(tasks, problem.feet):
-        task.target = np.asarray(t.position, dtype=float).reshape(3).copy()
+        task.target = np.array(t.position, dtype=float).reshape(3)  # a copy
     if problem.base is not None:
         b = problem.base
         q = np.asarray(b.quat_xyzw, dtype=float)
