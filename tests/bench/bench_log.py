@@ -87,16 +87,15 @@ def measure_call(n: int) -> tuple[list[float], list[float]]:
 
 
 def run(args) -> list[dict]:
-    from bench_roundtrip import measure_roundtrip
+    from bench_roundtrip import measure_interleaved
+    from wbik_client.client import DEFAULT_BUSY_WAIT_S
 
-    n, duration, rounds = (300, 10.0, 1) if args.quick else (2000, 40.0, 2)
-    on: list[float] = []
-    off: list[float] = []
-    for k in range(rounds):  # alternate, so drift on a shared machine hits both alike
-        args.progress(f"round trip with the MCAP log on (round {k + 1}/{rounds}), {n} requests")
-        on += measure_roundtrip(n, duration, log=True, visuals=True)
-        args.progress(f"round trip with the MCAP log off (round {k + 1}/{rounds}), {n} requests")
-        off += measure_roundtrip(n, duration, log=False)
+    n, duration = (300, 30.0) if args.quick else (3000, 180.0)
+    poll = DEFAULT_BUSY_WAIT_S * 1e6
+    # interleaved blocks by one client, so drift on a shared machine hits both alike
+    got = measure_interleaved([{"name": "on", "kind": "get", "server": "wbik", "wait_us": poll},
+                               {"name": "off", "kind": "get", "server": "wbik-nolog", "wait_us": poll}], n, duration, progress=args.progress)
+    on, off = got["on"]["lat_us"], got["off"]["lat_us"]
     p_on, p_off = pct(on), pct(off)
     overhead = (p_on["p50"] - p_off["p50"]) / p_off["p50"]
     rows = [

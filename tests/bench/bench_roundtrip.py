@@ -1,22 +1,33 @@
-"""Solve round trip over Zenoh, next to its two parts measured in the same run.
+"""Solve round trip over Zenoh, next to its parts, all measured in one run and interleaved.
 
-- ``solve``: the IK core alone, in this process (``wbik.core.solve`` on the decoded problem);
-- ``edge``: the service's whole request path without the network (``IKService.handle``: decode,
-  validate, solve, encode; the MCAP tap is logged after it, as the service does once the reply is out);
+- ``solve``: the IK core alone (``wbik.core.solve`` on the decoded stance problem);
+- ``request path``: the service's whole path without the network (``SolveHandler.handle``: decode,
+  validate, solve, encode);
 - ``bare get``: eclipse-zenoh's own floor, a queryable answering a reply-sized payload;
-- ``round trip``: a client process → ``wbik serve`` process (embedded router, MCAP log on with
-  its Foxglove visual channels, as by default); then the same without the visual channels and with
-  the log off, to show what the tap costs.
+- ``round trip``: a client process → a ``wbik`` service process (embedded router, MCAP log on
+  with its Foxglove visual channels, as ``wbik serve`` runs by default); then the same without
+  the visual channels and with the log off, to show what the tap costs.
+
+All of them are timed by one client process, in blocks of 100 taken in a fresh random order each
+round, so the speed drift of a shared VM (up to 2× over minutes here) falls on every series alike.
+Client and servers busy-poll as WbikClient and ``wbik serve`` do by default; the bare get and the
+round trip are also shown with a client that blocks at once, and with neither end polling. A
+solve served by another process over a plain pipe shows what a cross-process request/response
+costs on this machine without Zenoh or the codec.
 
 One request at a time. Target: p50(round trip) ≤ p50(bare get) + 1.5 × p50(solve), p99 ≤ 2 ms.
 """
 
 from __future__ import annotations
 
+import json
+import os
 import time
+from contextlib import ExitStack
 
-from bench_transport import measure_bare
 from harness import Child, endpoint, latency_rows, pct, stance_request, tmpdir
+from wbik.server.service import DEFAULT_BUSY_POLL_S
+from wbik_client.client import DEFAULT_BUSY_WAIT_S
 
 P99_TARGET_US = 2000.0
 
@@ -72,7 +83,8 @@ def measure_edge(n: int, duration: float) -> list[float]:
 
 
 def measure_roundtrip(n: int, duration: float, log: bool = True, visuals: bool = True, with_solve: bool = False):
-    """Round trips (µs); with ``with_solve`` also the service's own solve times from the replies."""
+    """Round trips (µs) of one client process → one ``wbik serve`` process, alone (not interleaved);
+    with ``with_solve`` also the service's own solve times from the replies."""
     ep = endpoint()
     with tmpdir() as d:
         server_args = ["--listen", ep] + (["--log", d] if log else []) + ([] if visuals else ["--no-visuals"])
@@ -90,34 +102,96 @@ def measure_roundtrip(n: int, duration: float, log: bool = True, visuals: bool =
     return (lat, got["solve_us"]) if with_solve else lat
 
 
-def run(args) -> list[dict]:
-    n, duration = (300, 10.0) if args.quick else (5000, 90.0)
-    args.progress(f"in-process solve, {n} times")
-    solve_us, reply_size = measure_solve(n, duration)
-    args.progress(f"in-process request path (IKService.handle), {n} times")
-    edge_us = measure_edge(n, duration)
-    args.progress(f"bare zenoh get, {n} requests")
-    bare_us = measure_bare("channel", n, duration, reply_size)
-    args.progress(f"solve round trip, {n} requests")
-    rt_us, served_solve_us = measure_roundtrip(n, duration, with_solve=True)
-    args.progress(f"solve round trip, MCAP log without its visual channels, {n} requests")
-    rt_novis_us = measure_roundtrip(n, duration, visuals=False)
-    args.progress(f"solve round trip with the MCAP log off, {n} requests")
-    rt_nolog_us = measure_roundtrip(n, duration, log=False)
+# The servers a mixed measurement can talk to: procs.py role and arguments (the endpoint is added).
+SERVERS = {
+    "bare": ("bare", ["--reply-size", "{reply_size}"]),
+    "wbik": ("wbik", ["--log", "{logdir}"]),                    # as ``wbik serve`` runs by default
+    "wbik-novis": ("wbik", ["--log", "{logdir}", "--no-visuals"]),
+    "wbik-nolog": ("wbik", []),
+    "wbik-nopoll": ("wbik", ["--log", "{logdir}", "--busy-poll-us", "0"]),  # the service sleeps at once between requests
+}
 
-    s, e, b, r = pct(solve_us), pct(edge_us), pct(bare_us), pct(rt_us)
+
+def measure_interleaved(series: list[dict], n: int, duration: float, block: int = 100, progress=None, reply_size: int = 488) -> dict[str, dict]:
+    """Latency series measured in interleaved blocks by one client process (procs.py ``mix``).
+
+    A series is ``{"name", "kind": "solve" | "handle" | "get", ...}``; a ``get`` series names its
+    server (a key of :data:`SERVERS`), started here once and shared by the series that use it.
+    Returns, per series name, ``{"lat_us": [...], "solve_us": [...], "errors": k}``.
+    """
+    wanted = sorted({s["server"] for s in series if s["kind"] == "get"})
+    with tmpdir() as d, ExitStack() as stack:
+        plan_series = []
+        where = {}
+        for name in wanted:
+            role, extra = SERVERS[name]
+            ep = endpoint()
+            logdir = f"{d}/{name}"
+            if "{logdir}" in extra:
+                os.makedirs(logdir)
+            child = stack.enter_context(Child(role, "--listen", ep, *[a.format(logdir=logdir, reply_size=reply_size) for a in extra]))
+            where[name] = (ep, child.info["keys"][0])
+        for s in series:
+            entry = {k: v for k, v in s.items() if k != "server"}
+            if s["kind"] == "get":
+                entry["connect"], entry["key"] = where[s["server"]]
+            plan_series.append(entry)
+        plan = {"series": plan_series, "n": n, "block": block, "duration": duration, "seed": 1}
+        if progress:
+            progress(f"{len(series)} series × {n} samples in blocks of {block}, interleaved ({len(wanted)} server processes)")
+        mix = Child("mix", "--plan", json.dumps(plan), ready_timeout=0)
+        try:
+            res = mix.result(duration + 120)
+        finally:
+            mix.close()
+    out = res["series"]
+    for name, got in out.items():
+        if got["errors"]:
+            raise RuntimeError(f"series {name!r}: {got['errors']} requests got no reply")
+    return out
+
+
+def run(args) -> list[dict]:
+    n, duration = (300, 30.0) if args.quick else (4000, 240.0)
+    _, reply_size = measure_solve(20, 5.0)
+    poll = DEFAULT_BUSY_WAIT_S * 1e6
+    series = [
+        {"name": "solve", "kind": "solve"},
+        {"name": "handle", "kind": "handle"},
+        {"name": "bare", "kind": "get", "server": "bare", "wait_us": poll},
+        {"name": "rt", "kind": "get", "server": "wbik", "wait_us": poll, "parse": True},
+        {"name": "rt-novis", "kind": "get", "server": "wbik-novis", "wait_us": poll},
+        {"name": "rt-nolog", "kind": "get", "server": "wbik-nolog", "wait_us": poll},
+        {"name": "bare-blocking", "kind": "get", "server": "bare", "wait_us": 0},
+        {"name": "rt-blocking", "kind": "get", "server": "wbik", "wait_us": 0},
+        {"name": "rt-nopoll", "kind": "get", "server": "wbik-nopoll", "wait_us": 0},
+        {"name": "pipe", "kind": "pipe", "server_poll_us": DEFAULT_BUSY_POLL_S * 1e6, "wait_us": poll},
+        {"name": "pipe-solve", "kind": "pipe", "solve": True, "server_poll_us": DEFAULT_BUSY_POLL_S * 1e6, "wait_us": poll},
+    ]
+    got = measure_interleaved(series, n, duration, progress=args.progress, reply_size=reply_size)
+    lat = {k: v["lat_us"] for k, v in got.items()}
+    s, e, b, r = pct(lat["solve"]), pct(lat["handle"]), pct(lat["bare"]), pct(lat["rt"])
     budget = b["p50"] + 1.5 * s["p50"]
-    rows = latency_rows("roundtrip", "solve, in process", solve_us)
-    rows += latency_rows("roundtrip", "request path, in process (handle)", edge_us, anchors={"p50": {"name": "solve p50", "value": s["p50"]}})
-    rows += latency_rows("roundtrip", "bare zenoh get", bare_us)
+    bb = pct(lat["bare-blocking"])
+    budget_blocking = bb["p50"] + 1.5 * s["p50"]
+    rows = latency_rows("roundtrip", "solve, in process", lat["solve"])
+    rows += latency_rows("roundtrip", "request path, in process (decode, validate, solve, encode)", lat["handle"], anchors={"p50": {"name": "solve p50", "value": s["p50"]}})
+    rows += latency_rows("roundtrip", f"bare zenoh get ({reply_size} B reply)", lat["bare"])
     rows += latency_rows(
-        "roundtrip", "solve round trip (client process → wbik serve)", rt_us,
+        "roundtrip", "solve round trip (client process → wbik serve, log on)", lat["rt"],
         anchors={"p50": {"name": "bare p50 + 1.5 × solve p50", "value": budget}, "p99": {"name": "bare get p99", "value": b["p99"]}},
         targets={"p50": (f"≤ {budget:.0f} us (bare + 1.5 × solve)", r["p50"] <= budget), "p99": (f"≤ {P99_TARGET_US:.0f} us", r["p99"] <= P99_TARGET_US)},
     )
-    rows += latency_rows("roundtrip", "solve inside the service during the round trip (reply.solve_time_us)", served_solve_us, keys=("p50", "p99"), plot=False,
+    rows += latency_rows("roundtrip", "solve inside the service during the round trip (reply.solve_time_us)", got["rt"]["solve_us"], keys=("p50", "p99"), plot=False,
                          anchors={"p50": {"name": "solve in process", "value": s["p50"]}})
-    rows += latency_rows("roundtrip", "solve round trip, MCAP log on without visual channels", rt_novis_us, keys=("p50", "p90", "p99"))
-    rows += latency_rows("roundtrip", "solve round trip, MCAP log off", rt_nolog_us, keys=("p50", "p90", "p99"))
-    rows.append({"section": "roundtrip", "metric": "overhead: p50 round trip − bare get − solve", "value": r["p50"] - b["p50"] - s["p50"], "unit": "us", "anchor": {"name": "edge − solve", "value": e["p50"] - s["p50"]}})
+    rows += latency_rows("roundtrip", "solve round trip, MCAP log on without visual channels", lat["rt-novis"], keys=("p50", "p90", "p99"))
+    rows += latency_rows("roundtrip", "solve round trip, MCAP log off", lat["rt-nolog"], keys=("p50", "p90", "p99"))
+    rows += latency_rows("roundtrip", "bare zenoh get, client blocks at once (busy_wait_s=0)", lat["bare-blocking"], keys=("p50", "p99"), plot=False)
+    rows += latency_rows("roundtrip", "solve round trip, client blocks at once (busy_wait_s=0)", lat["rt-blocking"], keys=("p50", "p99"), plot=False,
+                         anchors={"p50": {"name": "its bare p50 + 1.5 × solve p50", "value": budget_blocking}})
+    rows += latency_rows("roundtrip", "solve round trip, neither end busy-polls (--busy-poll-us 0, busy_wait_s=0)", lat["rt-nopoll"], keys=("p50", "p99"), plot=False)
+    rows += latency_rows("roundtrip", "one byte to another process and back over a pipe (no Zenoh)", lat["pipe"], keys=("p50", "p99"), plot=False)
+    rows += latency_rows("roundtrip", "the stance solve served by another process over a pipe (no Zenoh, no codec)", lat["pipe-solve"], keys=("p50", "p99"), plot=False,
+                         anchors={"p50": {"name": "pipe + solve in process", "value": pct(lat["pipe"])["p50"] + s["p50"]}})
+    rows.append({"section": "roundtrip", "metric": "overhead: p50 round trip − bare get − solve", "value": r["p50"] - b["p50"] - s["p50"], "unit": "us", "anchor": {"name": "request path − solve", "value": e["p50"] - s["p50"]}})
     return rows

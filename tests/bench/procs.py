@@ -6,21 +6,28 @@ Servers print ``READY <json>`` when serving and stop when their stdin closes (th
 
 roles:
   router   a bare Zenoh router                       --listen EP [--connect EP]
-  wbik     N wbik services (one per namespace)       --listen EP | --connect EP [--mode client|peer] [--robots N] [--prefix P] [--log DIR] [--stream-rate HZ]
-  bare     a queryable answering fixed bytes         --listen EP | --connect EP [--reply-size B] [--handler channel|callback|direct]
-  client   one thread per key, blocking gets         --connect EP --keys K1,K2 [--n N] [--duration S] [--rate HZ]
+  wbik     N wbik services (one per namespace)       --listen EP | --connect EP [--mode client|peer] [--robots N] [--prefix P] [--log DIR] [--stream-rate HZ] [--busy-poll-us US]
+  bare     a queryable answering fixed bytes         --listen EP | --connect EP [--reply-size B] [--handler channel|callback|direct] [--busy-poll-us US]
+  client   one thread per key, one get at a time     --connect EP --keys K1,K2 [--n N] [--duration S] [--rate HZ] [--busy-wait-us US]
   streamer base commands in, setpoints/state out     --connect EP [--namespace NS] [--cmd-rate HZ] [--duration S]
+  mix      latency series in interleaved blocks      --plan JSON (in-process solve / request path, gets, pipe)
+  pipe     the stance solve served over stdin/stdout  [--busy-poll-us US] (started by mix)
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import subprocess
 import sys
 import threading
 import time
 
 import zenoh
+
+from wbik.server.service import DEFAULT_BUSY_POLL_S
+from wbik_client.client import DEFAULT_BUSY_WAIT_S
 
 
 def _conf(args, default_mode: str) -> zenoh.Config:
@@ -71,7 +78,7 @@ def role_wbik(args) -> int:
     apps = []
     for i, ns in enumerate(names):
         log_path = f"{args.log}/{ns}.mcap" if args.log else None
-        apps.append(ServiceApp(AppOptions(robot="go1", namespace=ns, zenoh=ZenohOptions(mode=mode), log_dir=None, log_path=log_path, stream=stream, log_visuals=not args.no_visuals), session=session))
+        apps.append(ServiceApp(AppOptions(robot="go1", namespace=ns, zenoh=ZenohOptions(mode=mode), log_dir=None, log_path=log_path, stream=stream, log_visuals=not args.no_visuals, busy_poll_s=args.busy_poll_us * 1e-6), session=session))
     _ready(pid=_pid(), keys=[a.service.key_solve for a in apps])
     _wait_for_parent()
     stats = {a.service.key_solve: {"requests": a.service.stats.requests, "replies": a.service.stats.replies, "errors": a.service.stats.errors, "log_dropped": a.mcap.stats.dropped if a.mcap else 0,
@@ -92,12 +99,15 @@ def role_bare(args) -> int:
         query.reply(key, answer)
 
     if args.handler == "channel":
+        from wbik.server.busy_poll import receive
+
         queryable = session.declare_queryable(key)
+        channel, window = queryable.handler, max(0.0, args.busy_poll_us) * 1e-6
 
         def serve() -> None:
             while True:
                 try:
-                    q = queryable.recv()
+                    q = receive(channel, window)
                 except Exception:
                     return
                 with q:
@@ -115,8 +125,10 @@ def role_bare(args) -> int:
 
 def role_client(args) -> int:
     from harness import stance_request
+    from wbik.server.busy_poll import receive
     from wbik.v1 import solve_pb2
 
+    wait_s = max(0.0, args.busy_wait_us) * 1e-6  # poll for each reply this long before sleeping (0: block at once)
     session = zenoh.open(_conf(args, "client"))
     keys = [k for k in args.keys.split(",") if k]
     req = stance_request(request_id="warm")
@@ -162,11 +174,13 @@ def role_client(args) -> int:
             t0 = time.perf_counter_ns()
             got = False
             data = b""
-            for rep in session.get(key, payload=payload, timeout=2.0):
-                if rep.ok is not None:
-                    data = rep.ok.payload.to_bytes()
-                    got = True
-                break
+            try:
+                rep = receive(session.get(key, payload=payload, timeout=2.0), wait_s)
+            except zenoh.ZError:
+                rep = None
+            if rep is not None and rep.ok is not None:
+                data = rep.ok.payload.to_bytes()
+                got = True
             t1 = time.perf_counter_ns()
             if got:
                 lat.append(t1 - t0)
@@ -188,6 +202,154 @@ def role_client(args) -> int:
     session.close()
     print("RESULT " + json.dumps({"per_key": results, "wall_s": wall}), flush=True)
     return 0
+
+
+def role_mix(args) -> int:
+    """Several latency series measured in interleaved blocks, so that drift of a shared machine
+    (this VM's speed moves by up to 2× over minutes) falls on every series alike.
+
+    ``--plan`` is a JSON object: ``{"series": [...], "n": N, "block": B, "duration": S, "seed": K}``;
+    a series is ``{"name", "kind": "solve" | "handle" | "get", "connect": EP, "key": K,
+    "wait_us": W, "parse": bool}``: ``solve`` is the core's solve of the stance problem in this
+    process, ``handle`` the service's request path in this process (no transport, no log), ``get``
+    a Zenoh get waited for with a ``wait_us`` busy-poll (0: block at once). Each round runs one
+    block of every series, in a fresh random order.
+    """
+    import numpy as np
+    from harness import stance_request
+    from wbik.core import load_robot, solve
+    from wbik.server import codec
+    from wbik.server.busy_poll import receive
+    from wbik.server.service import SolveHandler
+    from wbik.server.zenoh_config import ZenohOptions
+    from wbik.v1 import solve_pb2
+
+    plan = json.loads(args.plan)
+    series = plan["series"]
+    robot = load_robot("go1")
+    req = stance_request(request_id="mix")
+    problem, _ = codec.request_to_problem(robot, req)
+    handler = SolveHandler(robot)
+    sessions = {}
+    for s in series:
+        if s["kind"] == "get" and s["connect"] not in sessions:
+            sessions[s["connect"]] = zenoh.open(ZenohOptions(mode="client", connect=[s["connect"]]).to_config())
+    reply = solve_pb2.SolveReply()
+    pipes, pipe_children = {}, []
+    for s in series:
+        if s["kind"] == "pipe":  # a child process answering one byte per request over pipes
+            child = subprocess.Popen([sys.executable, __file__, "pipe", "--busy-poll-us", str(s.get("server_poll_us", 0))], stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+            pipe_children.append(child)
+            w, r = child.stdin.fileno(), child.stdout.fileno()
+            os.set_blocking(r, False)
+            _read_byte(r, 0.0, timeout=60.0)  # its ready byte
+            pipes[s["name"]] = (w, r)
+
+    def once(s, payload: bytes):
+        """One sample (ns) of series s, and the reply bytes for a get (b"" when none came)."""
+        kind = s["kind"]
+        if kind == "solve":
+            t0 = time.perf_counter_ns()
+            solve(robot, problem)
+            return time.perf_counter_ns() - t0, None
+        if kind == "handle":
+            t0 = time.perf_counter_ns()
+            handler.handle(payload, time.time_ns())
+            return time.perf_counter_ns() - t0, None
+        if kind == "pipe":
+            w, r = pipes[s["name"]]
+            t0 = time.perf_counter_ns()
+            os.write(w, b"s" if s.get("solve") else b"0")
+            _read_byte(r, s.get("wait_us", 0) * 1e-6)
+            return time.perf_counter_ns() - t0, None
+        session = sessions[s["connect"]]
+        t0 = time.perf_counter_ns()
+        try:
+            rep = receive(session.get(s["key"], payload=payload, timeout=2.0), s.get("wait_us", 0) * 1e-6)
+        except zenoh.ZError:
+            rep = None
+        t1 = time.perf_counter_ns()
+        return t1 - t0, (rep.ok.payload.to_bytes() if rep is not None and rep.ok is not None else b"")
+
+    out = {s["name"]: {"lat_us": [], "solve_us": [], "errors": 0} for s in series}
+    for s in series:  # every key answers before anything is timed
+        deadline = time.monotonic() + 20
+        while s["kind"] == "get" and time.monotonic() < deadline:
+            if once(s, req.SerializeToString())[1]:
+                break
+            time.sleep(0.05)
+        for _ in range(plan.get("warmup", 50)):
+            once(s, req.SerializeToString())
+    rng = np.random.default_rng(plan.get("seed", 1))
+    block, n = int(plan["block"]), int(plan["n"])
+    t_end = time.monotonic() + float(plan["duration"])
+    i = 0
+    while time.monotonic() < t_end and min(len(o["lat_us"]) + o["errors"] for o in out.values()) < n:
+        for k in rng.permutation(len(series)):
+            s = series[k]
+            o = out[s["name"]]
+            for _ in range(block):
+                i += 1
+                req.request_id = f"mix-{i}"
+                req.client_stamp.FromNanoseconds(time.time_ns())
+                dt, data = once(s, req.SerializeToString())
+                if data is None or data:
+                    o["lat_us"].append(dt / 1000)
+                    if data and s.get("parse"):  # the service's own solve time (outside the timing)
+                        reply.ParseFromString(data)
+                        o["solve_us"].append(reply.solve_time_us)
+                else:
+                    o["errors"] += 1
+    for session in sessions.values():
+        session.close()
+    for child in pipe_children:
+        child.stdin.close()
+        child.wait(10)
+    print("RESULT " + json.dumps({"series": out}), flush=True)
+    return 0
+
+
+def _read_byte(fd: int, window_s: float, timeout: float | None = None) -> bytes:
+    """One byte from a non-blocking pipe: polled for ``window_s``, then waited for with select."""
+    import select
+
+    t_end = time.perf_counter() + window_s
+    while True:
+        try:
+            data = os.read(fd, 1)
+            if data:
+                return data
+            raise EOFError("the pipe closed")
+        except BlockingIOError:
+            pass
+        if time.perf_counter() < t_end:
+            os.sched_yield()
+        elif not select.select([fd], [], [], timeout)[0]:
+            raise TimeoutError("no byte on the pipe")
+
+
+def role_pipe(args) -> int:
+    """The stance solve served over stdin/stdout, one byte each way: ``s`` solves, ``0`` answers at
+    once. With no Zenoh and no codec at all, it shows what a cross-process request/response costs
+    on this machine by itself (the ``pipe`` series of ``mix``)."""
+    from harness import stance_request
+    from wbik.core import load_robot, solve
+    from wbik.server import codec
+
+    robot = load_robot("go1")
+    problem, _ = codec.request_to_problem(robot, stance_request())
+    r, w = sys.stdin.fileno(), sys.stdout.fileno()
+    os.set_blocking(r, False)
+    window = max(0.0, args.busy_poll_us) * 1e-6
+    os.write(w, b"R")
+    while True:
+        try:
+            op = _read_byte(r, window)
+        except EOFError:
+            return 0
+        if op == b"s":
+            solve(robot, problem)
+        os.write(w, b"r")
 
 
 def role_streamer(args) -> int:
@@ -275,7 +437,7 @@ def role_streamer(args) -> int:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="procs")
     sub = p.add_subparsers(dest="role", required=True)
-    for name in ("router", "wbik", "bare", "client", "streamer"):
+    for name in ("router", "wbik", "bare", "client", "streamer", "mix", "pipe"):
         s = sub.add_parser(name)
         s.add_argument("--listen", action="append", default=[])
         s.add_argument("--connect", action="append", default=[])
@@ -285,6 +447,7 @@ def main(argv=None) -> int:
     sub.choices["wbik"].add_argument("--log", default=None)
     sub.choices["wbik"].add_argument("--stream-rate", type=float, default=0.0)
     sub.choices["wbik"].add_argument("--no-visuals", action="store_true", help="log requests and replies only, no Foxglove channels")
+    sub.choices["wbik"].add_argument("--busy-poll-us", type=float, default=DEFAULT_BUSY_POLL_S * 1e6, help="the service's busy-poll window (default: the service's default)")
     st = sub.choices["streamer"]
     st.add_argument("--namespace", default="go1")
     st.add_argument("--cmd-rate", type=float, default=50.0)
@@ -294,16 +457,21 @@ def main(argv=None) -> int:
     sub.choices["bare"].add_argument("--key", default="bench/bare")
     sub.choices["bare"].add_argument("--reply-size", type=int, default=488)
     sub.choices["bare"].add_argument("--handler", choices=["channel", "callback", "direct"], default="channel")
+    sub.choices["bare"].add_argument("--busy-poll-us", type=float, default=DEFAULT_BUSY_POLL_S * 1e6, help="channel handler: poll this long for the next query before sleeping, as the service does")
     c = sub.choices["client"]
     c.add_argument("--keys", required=True)
     c.add_argument("--n", type=int, default=1000)
     c.add_argument("--duration", type=float, default=30.0)
     c.add_argument("--rate", type=float, default=0.0)
     c.add_argument("--warmup", type=int, default=50)
+    c.add_argument("--busy-wait-us", type=float, default=DEFAULT_BUSY_WAIT_S * 1e6, help="poll for each reply this long before sleeping, as WbikClient does (0: block at once)")
     c.add_argument("--parse", action="store_true", help="parse each SolveReply and record its solve_time_us")
     c.add_argument("--start-at", type=float, default=0.0, help="time.monotonic() at which to start the measured loop")
+    sub.choices["mix"].add_argument("--plan", required=True, help="JSON: the series, n, block, duration (see role_mix)")
+    sub.choices["pipe"].add_argument("--busy-poll-us", type=float, default=0.0)
     args = p.parse_args(argv)
-    return {"router": role_router, "wbik": role_wbik, "bare": role_bare, "client": role_client, "streamer": role_streamer}[args.role](args)
+    roles = {"router": role_router, "wbik": role_wbik, "bare": role_bare, "client": role_client, "streamer": role_streamer, "mix": role_mix, "pipe": role_pipe}
+    return roles[args.role](args)
 
 
 if __name__ == "__main__":
