@@ -91,3 +91,28 @@ def test_client_without_a_service_raises_unavailable_whatever_its_wait(router, w
     with WbikClient("go1", namespace="nobody", connect=[router], timeout=0.3, busy_wait_s=wait_s) as client:
         with pytest.raises(ServiceUnavailable):
             client.solve(feet={"FL_foot": [0.2, 0.1, 0.0]})
+
+
+def test_only_one_thread_of_a_process_polls_at_a_time(router):
+    """Two threads wait on two channels with long windows: one polls, the other waits at once,
+    and both still get their items."""
+    from wbik.server import busy_poll
+
+    with _peer(router) as session:
+        subs = [session.declare_subscriber(f"wbik/test/poll{k}") for k in range(2)]
+        pubs = [session.declare_publisher(f"wbik/test/poll{k}") for k in range(2)]
+        time.sleep(0.2)
+        got: dict[int, bytes] = {}
+        threads = [threading.Thread(target=lambda k=k: got.__setitem__(k, receive(subs[k].handler, 30.0).payload.to_bytes())) for k in range(2)]
+        for t in threads:
+            t.start()
+        time.sleep(0.2)
+        assert busy_poll._POLLER.locked()  # one of them is polling
+        for k in (1, 0):
+            pubs[k].put(f"item {k}".encode())
+        for t in threads:
+            t.join(10.0)
+        assert got == {0: b"item 0", 1: b"item 1"}
+        assert not busy_poll._POLLER.locked()
+        for s in subs:
+            s.undeclare()

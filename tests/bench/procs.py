@@ -464,7 +464,7 @@ def main(argv=None) -> int:
     c.add_argument("--duration", type=float, default=30.0)
     c.add_argument("--rate", type=float, default=0.0)
     c.add_argument("--warmup", type=int, default=50)
-    c.add_argument("--busy-wait-us", type=float, default=DEFAULT_BUSY_WAIT_S * 1e6, help="poll for each reply this long before sleeping, as WbikClient does (0: block at once)")
+    c.add_argument("--busy-wait-us", type=float, default=0.0, help=f"poll for each reply this long before sleeping (WbikClient polls {DEFAULT_BUSY_WAIT_S * 1e6:.0f}; default 0: block at once, as Zenoh does)")
     c.add_argument("--parse", action="store_true", help="parse each SolveReply and record its solve_time_us")
     c.add_argument("--start-at", type=float, default=0.0, help="time.monotonic() at which to start the measured loop")
     sub.choices["mix"].add_argument("--plan", required=True, help="JSON: the series, n, block, duration (see role_mix)")

@@ -10,27 +10,35 @@ stays on a CPU that is awake and warm.
 
 The poll yields the CPU and the GIL at every turn (``os.sched_yield``), so other threads of the
 process (the log writer, the stream loop) run as soon as they are ready; what it costs is the
-window's CPU time when nothing comes.
+window's CPU time when nothing comes. At most one thread per process polls at a time: with many
+services in one process (a fleet) or many client threads, the others wait at once, so the
+process never spends more than one CPU polling and its threads do not fight over the GIL.
 """
 
 from __future__ import annotations
 
 import os
+import threading
 import time
+
+_POLLER = threading.Lock()  # held by the one thread of this process that is polling
 
 
 def receive(handler, window_s: float):
-    """The next item of ``handler``: polled with ``try_recv`` for ``window_s`` seconds, then
-    waited for with ``recv``. Raises what they raise once the channel is closed and empty
-    (``zenoh.ZError``)."""
-    if window_s > 0:
-        clock, try_recv, give_way = time.perf_counter, handler.try_recv, os.sched_yield
-        t_end = clock() + window_s
-        while True:
-            item = try_recv()
-            if item is not None:
-                return item
-            if clock() >= t_end:
-                break
-            give_way()
+    """The next item of ``handler``: polled with ``try_recv`` for ``window_s`` seconds (if no
+    other thread of the process is polling), then waited for with ``recv``. Raises what they
+    raise once the channel is closed and empty (``zenoh.ZError``)."""
+    if window_s > 0 and _POLLER.acquire(blocking=False):
+        try:
+            clock, try_recv, give_way = time.perf_counter, handler.try_recv, os.sched_yield
+            t_end = clock() + window_s
+            while True:
+                item = try_recv()
+                if item is not None:
+                    return item
+                if clock() >= t_end:
+                    break
+                give_way()
+        finally:
+            _POLLER.release()
     return handler.recv()
