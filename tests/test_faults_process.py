@@ -1,8 +1,10 @@
 """Process faults, with `wbik serve` in its own process on loopback.
 
-* SIGKILL in the middle of a stream: the log is left unfinished; a restart on the same log
-  directory recovers it (messages up to the kill, minus at most the flush window) and serves again
-  — the client that was connected carries on without being reopened.
+* SIGKILL of the service and its log writer process together (as a crash of the machine would)
+  in the middle of a stream: the log is left unfinished; a restart on the same log directory
+  recovers it (messages up to the kill, minus at most the flush window) and serves again — the
+  client that was connected carries on without being reopened. (SIGKILL of the service alone
+  leaves a finished log: tests/test_log_process.py.)
 * A slow subscriber on ``joints``: the service's memory stays flat, its log drops nothing, and the
   other subscribers keep receiving. (Zenoh drops samples for a slow session at the router: puts
   use congestion control "drop"; the MCAP queue is bounded.)
@@ -36,7 +38,7 @@ WBIK = os.path.join(os.path.dirname(sys.executable), "wbik")
 
 def start_serve(endpoint: str, log_dir: Path, *extra: str) -> subprocess.Popen:
     proc = subprocess.Popen([WBIK, "serve", "--listen", endpoint, "--log-dir", str(log_dir), *extra],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)  # its own group, with its log writer
     seen = []
     for line in proc.stdout:  # recovery warnings may come first
         seen.append(line)
@@ -47,6 +49,19 @@ def start_serve(endpoint: str, log_dir: Path, *extra: str) -> subprocess.Popen:
         raise AssertionError("wbik serve did not start:\n" + "".join(seen))
     threading.Thread(target=proc.stdout.read, daemon=True).start()  # drain
     return proc
+
+
+def _unlocked(path: Path) -> bool:
+    """No process holds the writer's flock on ``path`` any more."""
+    import fcntl
+
+    with open(path, "rb") as f:
+        try:
+            fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            return False
+        fcntl.flock(f.fileno(), fcntl.LOCK_UN)
+        return True
 
 
 def stop(proc: subprocess.Popen) -> None:
@@ -103,9 +118,10 @@ def test_sigkill_mid_stream_then_restart_recovers_and_serves(tmp_path):
         sent_before_kill = seq
         time.sleep(0.3)  # > the 0.1 s flush window: everything above is on disk
         assert joints.n > 50
-        proc.send_signal(signal.SIGKILL)
+        os.killpg(proc.pid, signal.SIGKILL)  # the service and its log writer process
         proc.wait(timeout=10)
         (first,) = logs.glob("*.mcap")
+        assert wait_until(lambda: _unlocked(first), 10.0), "the log writer process outlived the kill"
         assert not is_finished(first), "a SIGKILLed writer cannot have finished its file"
 
         proc = start_serve(endpoint, logs, "--rate", "200", "--cmd-timeout", "2", "--log-visual-rate", "10")

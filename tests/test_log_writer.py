@@ -210,7 +210,8 @@ def test_wbik_serve_killed_then_restarted_recovers_its_log(tmp_path):
 
     d = tmp_path / "logs"
     ep = f"tcp/127.0.0.1:{free_port()}"
-    proc = subprocess.Popen([sys.executable, "-m", "wbik_client.cli", "serve", "--listen", ep, "--log-dir", str(d)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=ENV)
+    proc = subprocess.Popen([sys.executable, "-m", "wbik_client.cli", "serve", "--listen", ep, "--log-dir", str(d)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=ENV,
+                            start_new_session=True)  # its own process group, with its log writer process
     try:
         assert "serving wbik/go1/solve" in proc.stdout.readline()
         with WbikClient("go1", connect=[ep], timeout=10) as c:
@@ -218,8 +219,9 @@ def test_wbik_serve_killed_then_restarted_recovers_its_log(tmp_path):
             for k in range(5):
                 c.call(make_request({"FL_foot": [0.19, 0.13, 0.01 * k]}, request_id=f"k{k}"))
         time.sleep(0.4)  # > flush interval: everything is on disk
-        proc.send_signal(signal.SIGKILL)
+        os.killpg(proc.pid, signal.SIGKILL)  # the service and its writer at once, as a crash would
         proc.wait(timeout=10)
+        time.sleep(0.5)  # the writer process is gone too (its group was killed)
     finally:
         if proc.poll() is None:
             proc.kill()

@@ -316,6 +316,7 @@ def serve_log_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--no-log-visuals", action="store_true", help="do not add the Foxglove channels (/tf, /joint_states, targets, scene, /robot_description)")
     g.add_argument("--log-visual-rate", type=float, default=10.0, metavar="HZ", help="at most this many visual updates per second of log time (default 10; 0: every reply)")
     g.add_argument("--no-log-recover", action="store_true", help="do not recover unfinished logs found in --log-dir at start")
+    g.add_argument("--log-in-process", action="store_true", help="write the log on a thread of the service's process instead of a writer process of its own")
 
 
 def serve_log_options(args) -> dict[str, Any]:
@@ -328,4 +329,5 @@ def serve_log_options(args) -> dict[str, Any]:
         "log_visuals": not args.no_log_visuals,
         "log_visual_rate": args.log_visual_rate,
         "log_recover": not args.no_log_recover,
+        "log_process": False if args.log_in_process else None,
     }

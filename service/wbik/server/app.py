@@ -11,6 +11,8 @@ import zenoh
 from wbik import __version__
 from wbik.core import load_robot
 
+from . import keyexprs
+from .mcaplog.process import LogProcess
 from .mcaplog.recovery import RecoveryReport, recover_directory, rescue
 from .mcaplog.visuals import VisualChannels
 from .mcap_log import McapLog, default_log_path
@@ -35,6 +37,11 @@ class AppOptions:
     log_visuals: bool = True              # Foxglove channels (/tf, /joint_states, targets, scene, /robot_description)
     log_visual_rate: float = 10.0         # at most this many visual updates per second of log time (0: every reply)
     log_recover: bool = True              # on start, recover unfinished logs left in log_dir by an earlier run
+    # Write the log (and its visual channels) in a writer process of its own, off this process's GIL
+    # (mcaplog/process.py). None: yes for a service that owns its session (``wbik serve``), no for
+    # one of several services sharing a session in one process (a fleet: one writer thread each,
+    # rather than a ~120 MiB writer process per robot).
+    log_process: bool | None = None
     stream: StreamOptions | None = None   # the walking control loop (cmd/base → joints, state); None: off
     workspace: str | None = None          # JSON file of per-foot workspace boxes (server/workspace.py); None: no fence
     busy_poll_s: float = DEFAULT_BUSY_POLL_S  # the solve worker polls this long for the next query before it sleeps (0: off)
@@ -57,7 +64,7 @@ class ServiceApp:
         self.robot = load_robot(options.robot)
         self._own_session = session is None
         self.session = session if session is not None else zenoh.open(options.zenoh.to_config())
-        self.mcap: McapLog | None = None
+        self.mcap: McapLog | LogProcess | None = None
         self.recovered: list[RecoveryReport] = []
         if options.log_path or options.log_dir:
             if options.log_recover and options.log_dir and not options.log_path:
@@ -65,11 +72,19 @@ class ServiceApp:
             elif options.log_recover and options.log_path:
                 self.recovered = [r for r in [rescue(options.log_path)] if r is not None]
             path = Path(options.log_path) if options.log_path else default_log_path(options.log_dir)
-            self.mcap = McapLog(path, flush_interval=options.flush_interval, queue_size=options.log_queue_size, max_bytes=options.log_max_bytes, max_duration=options.log_max_duration,
-                                metadata={"version": __version__, "robot": self.robot.name, "urdf": str(self.robot.urdf_path)})
+            writer = {"flush_interval": options.flush_interval, "queue_size": options.log_queue_size, "max_bytes": options.log_max_bytes, "max_duration": options.log_max_duration,
+                      "metadata": {"version": __version__, "robot": self.robot.name, "urdf": str(self.robot.urdf_path)}}
+            prefix = f"/wbik/{keyexprs.check_robot_name(options.namespace or self.robot.name)}"
+            if options.log_process if options.log_process is not None else self._own_session:
+                visuals = {"robot": options.robot, "prefix": prefix, "max_rate": options.log_visual_rate} if options.log_visuals else None
+                self.mcap = LogProcess(path, queue_size=options.log_queue_size, writer=writer, visuals=visuals)
+            else:
+                self.mcap = McapLog(path, **writer)
+                if options.log_visuals:
+                    VisualChannels(self.robot, self.mcap, prefix=prefix, max_rate=options.log_visual_rate)
+        if isinstance(self.mcap, LogProcess) and not self.mcap.wait_ready():
+            log.error("the log writer process did not start: serving without a log (every message is counted as dropped)")
         self.service = IKService(self.session, self.robot, self.mcap, namespace=options.namespace, workspace=_workspace(options.workspace), busy_poll_s=options.busy_poll_s)
-        if self.mcap is not None and options.log_visuals:
-            VisualChannels(self.robot, self.mcap, prefix=f"/wbik/{self.service.namespace}", max_rate=options.log_visual_rate)
         self.stream: StreamService | None = None
         if options.stream is not None:
             self.stream = StreamService(self.session, self.robot, self.mcap, namespace=self.service.namespace, options=options.stream)

@@ -99,7 +99,7 @@ def _quat(R: np.ndarray) -> Quaternion:
 class VisualChannels:
     """Observer of a :class:`McapLog` that adds Foxglove channels; see the module docstring."""
 
-    def __init__(self, robot: Robot, mcap, *, prefix: str | None = None, max_rate: float = 10.0, queue_size: int = 4096, tolerance: float = 1e-6):
+    def __init__(self, robot: Robot, mcap, *, prefix: str | None = None, max_rate: float = 10.0, queue_size: int = 4096, tolerance: float = 1e-6, description_ns: int | None = None):
         self.robot = robot
         self.mcap = mcap
         self.max_rate = max_rate
@@ -118,7 +118,7 @@ class VisualChannels:
         self._thread.start()
         urdf = robot.urdf_path.read_text() if robot.urdf_path and robot.urdf_path.is_file() else ""
         desc = log_pb2.RobotDescription(data=urdf, robot=robot.name, urdf_path=str(robot.urdf_path))
-        mcap.latch(TOPIC_DESCRIPTION, log_pb2.RobotDescription, desc.SerializeToString())
+        mcap.latch(TOPIC_DESCRIPTION, log_pb2.RobotDescription, desc.SerializeToString(), description_ns)  # default: stamped now
         mcap.add_observer(self)
 
     def _prepare_tf(self) -> None:

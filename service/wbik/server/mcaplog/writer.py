@@ -194,9 +194,10 @@ class McapLog:
             self.stats.dropped += 1
         return False
 
-    def latch(self, topic: str, message_class: Any, data: bytes) -> None:
-        """Write ``data`` now and again at the start of every rotated file (for the robot description)."""
-        self._queue.put((_LATCH, topic, message_class, data, time.time_ns()))  # stamped now, written when the writer gets to it
+    def latch(self, topic: str, message_class: Any, data: bytes, log_time_ns: int | None = None) -> None:
+        """Write ``data`` now and again at the start of every rotated file (for the robot description);
+        stamped ``log_time_ns`` (default: now), written when the writer gets to it."""
+        self._queue.put((_LATCH, topic, message_class, data, time.time_ns() if log_time_ns is None else log_time_ns))
 
     def add_observer(self, observer: Observer) -> None:
         """``observer(topic, class, bytes, log_time_ns)`` is called on the writer thread after each write.

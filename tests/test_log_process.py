@@ -1,0 +1,126 @@
+"""The MCAP log in a writer process of its own (server/mcaplog/process.py), with real processes and
+real files read back: everything logged arrives in order; a service killed by SIGKILL still leaves
+a finished file; a writer that dies costs the service nothing but counted drops."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import pytest
+from mcap.reader import make_reader
+
+from helpers import wait_until
+from wbik.server.mcaplog.process import LogProcess
+from wbik.server.mcaplog.recovery import is_finished
+from wbik.v1 import solve_pb2
+
+
+def _read(path):
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+        msgs = [(ch.topic, m.log_time, m.publish_time, m.data) for _, ch, m in reader.iter_messages()]
+    return meta, msgs
+
+
+def _req(i: int) -> bytes:
+    return solve_pb2.SolveRequest(request_id=f"r{i}").SerializeToString()
+
+
+def test_messages_arrive_in_order_with_their_times_and_the_counts_come_back(tmp_path):
+    path = tmp_path / "a.mcap"
+    with LogProcess(path, writer={"metadata": {"robot": "go1"}}) as log:
+        for i in range(2000):
+            assert log.log("/wbik/go1/solve/request", solve_pb2.SolveRequest, _req(i), 1_000 + i, 500 + i)
+        log.latch("/robot_description", solve_pb2.SolveRequest, _req(-1))
+    assert log.stats.written == 2001 and log.stats.dropped == 0 and log.stats.paths == [path]
+    assert is_finished(path)
+    meta, msgs = _read(path)
+    assert meta["wbik"] == {"robot": "go1"} and meta["wbik.log"]["written"] == "2001"
+    reqs = [m for m in msgs if m[0] == "/wbik/go1/solve/request"]
+    assert [solve_pb2.SolveRequest.FromString(d).request_id for *_, d in reqs] == [f"r{i}" for i in range(2000)]
+    assert [(lt, pt) for _, lt, pt, _ in reqs] == [(1_000 + i, 500 + i) for i in range(2000)]
+    assert [m[0] for m in msgs].count("/robot_description") == 1
+
+
+def test_a_big_message_crosses_the_pipe_whole(tmp_path):
+    big = solve_pb2.SolveRequest(request_id="x" * 300_000).SerializeToString()  # far above one pipe write
+    with LogProcess(tmp_path / "big.mcap") as log:
+        log.log("/big", solve_pb2.SolveRequest, big, 1)
+        log.log("/small", solve_pb2.SolveRequest, _req(1), 2)
+    _, msgs = _read(tmp_path / "big.mcap")
+    assert [(t, d) for t, _, _, d in msgs] == [("/big", big), ("/small", _req(1))]
+
+
+def test_a_bad_path_fails_in_the_caller(tmp_path):
+    (tmp_path / "taken.mcap").write_bytes(b"not ours")
+    with pytest.raises(RuntimeError, match="exists"):
+        LogProcess(tmp_path / "taken.mcap")
+
+
+_SERVICE = textwrap.dedent('''
+    import os, signal, sys, time
+    from wbik.server.mcaplog.process import LogProcess
+    from wbik.v1 import solve_pb2
+    log = LogProcess(sys.argv[1])
+    for i in range(int(sys.argv[2])):
+        log.log("/wbik/go1/solve/request", solve_pb2.SolveRequest, solve_pb2.SolveRequest(request_id=f"r{i}").SerializeToString(), 1 + i)
+    log._queue.join()          # everything is down the pipe
+    print(log._proc.pid, flush=True)
+    os.kill(os.getpid(), signal.SIGKILL)
+''')
+
+
+def test_sigkill_of_the_service_leaves_a_finished_file_with_everything_sent(tmp_path):
+    path = tmp_path / "killed.mcap"
+    proc = subprocess.run([sys.executable, "-c", _SERVICE, str(path), "500"], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == -signal.SIGKILL
+    writer_pid = int(proc.stdout.split()[0])
+    assert wait_until(lambda: not os.path.exists(f"/proc/{writer_pid}") or open(f"/proc/{writer_pid}/stat").read().split()[2] == "Z", 20.0)
+    assert is_finished(path), "the writer did not finish the file when the service died"
+    _, msgs = _read(path)
+    assert [solve_pb2.SolveRequest.FromString(d).request_id for *_, d in msgs] == [f"r{i}" for i in range(500)]
+
+
+def test_a_dead_writer_costs_only_counted_drops(tmp_path):
+    log = LogProcess(tmp_path / "w.mcap")
+    assert log.log("/a", solve_pb2.SolveRequest, _req(0), 1)
+    log._queue.join()
+    log._proc.kill()
+    log._proc.wait(10)
+    t0 = time.monotonic()
+    for i in range(200):  # never blocks, never raises
+        log.log("/a", solve_pb2.SolveRequest, _req(i), 2 + i)
+    assert time.monotonic() - t0 < 5.0
+    assert wait_until(lambda: log._dead, 10.0)
+    stats = log.close()
+    assert stats.dropped >= 199  # all but at most the one in flight when the pipe broke
+
+
+def test_a_standalone_service_logs_from_a_writer_process_and_a_shared_session_from_a_thread(router, tmp_path):
+    import zenoh
+
+    from wbik.server.app import AppOptions, ServiceApp
+    from wbik.server.mcap_log import McapLog
+    from wbik.server.zenoh_config import ZenohOptions
+
+    own = ServiceApp(AppOptions(zenoh=ZenohOptions(mode="peer", connect=[router]), log_path=str(tmp_path / "own.mcap"), namespace="own"))
+    shared = zenoh.open(ZenohOptions(mode="peer", connect=[router]).to_config())
+    fleet = [ServiceApp(AppOptions(log_path=str(tmp_path / f"f{k}.mcap"), namespace=f"fleet-{k}"), session=shared) for k in range(2)]
+    forced = ServiceApp(AppOptions(log_path=str(tmp_path / "forced.mcap"), namespace="forced", log_process=True), session=shared)
+    try:
+        assert isinstance(own.mcap, LogProcess) and own.mcap._proc.poll() is None
+        assert all(type(a.mcap) is McapLog for a in fleet)
+        assert isinstance(forced.mcap, LogProcess)
+    finally:
+        for a in [own, *fleet, forced]:
+            a.close()
+        shared.close()
+    for name in ("own", "f0", "f1", "forced"):
+        meta, msgs = _read(tmp_path / f"{name}.mcap")
+        assert is_finished(tmp_path / f"{name}.mcap") and any(t == "/robot_description" for t, *_ in msgs), name
