@@ -4,11 +4,11 @@
   problem, solve, encode), with a pyinstrument profile of the whole ``IKService.handle`` written
   to ``<out>/profile_request_path.txt`` and ``.html``;
 - CPU per request: in this process (the calling thread, and the whole process with the MCAP
-  writer) and in a ``wbik serve`` process answering a client over Zenoh (all its threads, from
-  psutil);
+  writer) and in a ``wbik serve`` process answering a client over Zenoh (all its threads and its
+  MCAP writer process, from psutil);
 - allocations per request (tracemalloc): the transient peak above the baseline during one
   request, and what stays allocated after many (a leak shows here);
-- resident memory of a ``wbik serve`` process under a saturating client for 10 minutes (``--quick``:
+- resident memory of a ``wbik serve`` process and its writer process under a saturating client for 10 minutes (``--quick``:
   20 s), sampled every second: growth from the end of warm-up to the end. Target: under 5 %.
 """
 
@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import psutil
 
-from harness import Child, endpoint, stance_request, tmpdir
+from harness import Child, endpoint, stance_request, tmpdir, tree_cpu_s, tree_rss
 
 RSS_GROWTH_TARGET = 5.0  # %
 
@@ -91,16 +91,17 @@ def profile(svc: _InProcess, n: int, out: Path) -> Path:
 
 
 def cpu_in_process(svc: _InProcess, n: int) -> tuple[float, float]:
-    """(calling thread, whole process) CPU µs per request."""
+    """(calling thread, whole process with its MCAP writer process) CPU µs per request."""
+    me = psutil.Process()
     for _ in range(20):
         svc.request()
     time.sleep(0.3)
-    t0, p0 = time.thread_time(), time.process_time()
+    t0, p0 = time.thread_time(), tree_cpu_s(me)
     for _ in range(n):
         svc.request()
     t1 = time.thread_time()
     time.sleep(0.3)  # let the writer finish what these requests queued
-    p1 = time.process_time()
+    p1 = tree_cpu_s(me)
     return (t1 - t0) / n * 1e6, (p1 - p0) / n * 1e6
 
 
@@ -139,7 +140,7 @@ SERVER_VARIANTS = {  # label → (role, extra arguments; DIR is a temporary log 
 
 
 def server_cpu_per_request(n: int, duration: float, role: str = "wbik", extra: list[str] | None = None) -> tuple[float, int]:
-    """CPU µs per request of a server process (all threads) answering ``n`` sequential gets."""
+    """CPU µs per request of a server process (all threads, and its log writer process) answering ``n`` sequential gets."""
     ep = endpoint()
     with tmpdir() as d:
         with Child(role, "--listen", ep, *[a.replace("DIR", d) for a in (extra if extra is not None else ["--log", "DIR"])]) as server:
@@ -147,13 +148,13 @@ def server_cpu_per_request(n: int, duration: float, role: str = "wbik", extra: l
             key = server.info["keys"][0]
             client = Child("client", "--connect", ep, "--keys", key, "--n", n, "--duration", duration, "--warmup", 0, ready_timeout=0)
             try:
-                c0 = proc.cpu_times()
+                c0 = tree_cpu_s(proc)
                 res = client.result(duration + 90)
-                c1 = proc.cpu_times()
+                c1 = tree_cpu_s(proc)
             finally:
                 client.close()
     count = len(res["per_key"][key]["lat_ns"])
-    cpu = (c1.user + c1.system) - (c0.user + c0.system)
+    cpu = c1 - c0
     return cpu / max(1, count) * 1e6, count
 
 
@@ -170,7 +171,7 @@ def rss_soak(duration: float, progress) -> dict:
                 t0 = time.monotonic()
                 next_report = t0 + 60
                 while client.proc.poll() is None and time.monotonic() - t0 < duration + 90:
-                    samples.append((time.monotonic() - t0, proc.memory_info().rss))
+                    samples.append((time.monotonic() - t0, tree_rss(proc)))
                     if time.monotonic() >= next_report:
                         progress(f"soak {time.monotonic() - t0:.0f}/{duration:.0f} s, RSS {samples[-1][1] / 2**20:.1f} MiB")
                         next_report += 60
@@ -222,7 +223,7 @@ def run(args) -> list[dict]:
     soak = 20.0 if quick else 600.0
     args.progress(f"RSS soak for {soak:g} s under a saturating client")
     s = rss_soak(soak, args.progress)
-    rows.append({"section": sec, "metric": f"RSS growth over {soak:g} s ({s['replies']} requests, {s['start_mib']:.1f} → {s['end_mib']:.1f} MiB)", "value": s["growth_pct"], "unit": "%",
+    rows.append({"section": sec, "metric": f"RSS growth (service + log writer) over {soak:g} s ({s['replies']} requests, {s['start_mib']:.1f} → {s['end_mib']:.1f} MiB)", "value": s["growth_pct"], "unit": "%",
                  "target": f"< {RSS_GROWTH_TARGET:g} %", "passed": s["growth_pct"] < RSS_GROWTH_TARGET})
     rows.append({"section": sec, "metric": "RSS max during the soak", "value": s["max_mib"], "unit": "MiB"})
     rows.append({"section": sec, "metric": "MCAP log written during the soak", "value": s["log_mib"], "unit": "MiB"})

@@ -5,8 +5,9 @@
   validate, solve, encode);
 - ``bare get``: eclipse-zenoh's own floor, a queryable answering a reply-sized payload;
 - ``round trip``: a client process → a ``wbik`` service process (embedded router, MCAP log on
-  with its Foxglove visual channels, as ``wbik serve`` runs by default); then the same without
-  the visual channels and with the log off, to show what the tap costs.
+  with its Foxglove visual channels in a writer process, as ``wbik serve`` runs by default); then
+  the same without the visual channels, with the log off, and with the writer on a thread of the
+  service's process, to show what the tap costs.
 
 All of them are timed by one client process, in blocks of 100 taken in a fresh random order each
 round, so the speed drift of a shared VM (up to 2× over minutes here) falls on every series alike.
@@ -108,6 +109,7 @@ SERVERS = {
     "wbik": ("wbik", ["--log", "{logdir}"]),                    # as ``wbik serve`` runs by default
     "wbik-novis": ("wbik", ["--log", "{logdir}", "--no-visuals"]),
     "wbik-nolog": ("wbik", []),
+    "wbik-logthread": ("wbik", ["--log", "{logdir}", "--log-in-process"]),   # the writer on a thread of the service
     "wbik-nopoll": ("wbik", ["--log", "{logdir}", "--busy-poll-us", "0"]),  # the service sleeps at once between requests
 }
 
@@ -162,6 +164,7 @@ def run(args) -> list[dict]:
         {"name": "rt", "kind": "get", "server": "wbik", "wait_us": poll, "parse": True},
         {"name": "rt-novis", "kind": "get", "server": "wbik-novis", "wait_us": poll},
         {"name": "rt-nolog", "kind": "get", "server": "wbik-nolog", "wait_us": poll},
+        {"name": "rt-logthread", "kind": "get", "server": "wbik-logthread", "wait_us": poll},
         {"name": "bare-blocking", "kind": "get", "server": "bare", "wait_us": 0},
         {"name": "rt-blocking", "kind": "get", "server": "wbik", "wait_us": 0},
         {"name": "rt-nopoll", "kind": "get", "server": "wbik-nopoll", "wait_us": 0},
@@ -186,6 +189,7 @@ def run(args) -> list[dict]:
                          anchors={"p50": {"name": "solve in process", "value": s["p50"]}})
     rows += latency_rows("roundtrip", "solve round trip, MCAP log on without visual channels", lat["rt-novis"], keys=("p50", "p90", "p99"))
     rows += latency_rows("roundtrip", "solve round trip, MCAP log off", lat["rt-nolog"], keys=("p50", "p90", "p99"))
+    rows += latency_rows("roundtrip", "solve round trip, MCAP writer on a thread of the service (--log-in-process)", lat["rt-logthread"], keys=("p50", "p90", "p99"))
     rows += latency_rows("roundtrip", "bare zenoh get, client blocks at once (busy_wait_s=0)", lat["bare-blocking"], keys=("p50", "p99"), plot=False)
     rows += latency_rows("roundtrip", "solve round trip, client blocks at once (busy_wait_s=0)", lat["rt-blocking"], keys=("p50", "p99"), plot=False,
                          anchors={"p50": {"name": "its bare p50 + 1.5 × solve p50", "value": budget_blocking}})

@@ -25,7 +25,7 @@ import time
 import numpy as np
 import psutil
 
-from harness import Child, endpoint, tmpdir
+from harness import Child, endpoint, tmpdir, tree_rss
 
 BAD_EVERY = 100
 SOLVE_RATE = 100.0     # solve requests per second (paced; the loop's 1 kHz is the stream)
@@ -157,7 +157,7 @@ def soak(duration: float, progress) -> dict:
         rss, t_start = [], time.monotonic()
         while time.monotonic() - t_start < duration:
             time.sleep(1.0)
-            rss.append((time.monotonic() - t_start, proc.memory_info().rss / 2**20))
+            rss.append((time.monotonic() - t_start, tree_rss(proc) / 2**20))
             if len(rss) % 30 == 0:
                 progress(f"{rss[-1][0]:.0f} s: {stats['setpoints']} setpoints, {stats['solve_good'] + stats['solve_bad']} solves, RSS {rss[-1][1]:.1f} MiB")
             if server.proc.poll() is not None:
@@ -218,7 +218,7 @@ def run(args) -> list[dict]:
         {"section": sec, "metric": "service RSS growth after warm-up", "value": growth, "unit": "MiB",
          "target": f"< {RSS_GROWTH_TARGET_MIB:g}", "passed": bool(growth < RSS_GROWTH_TARGET_MIB)},
         {"section": sec, "metric": "service RSS slope after warm-up", "value": slope, "unit": "MiB/min"},
-        {"section": sec, "metric": "service RSS at the end", "value": r["rss"][-1][1] if r["rss"] else float("nan"), "unit": "MiB"},
+        {"section": sec, "metric": "service RSS at the end (with its log writer process)", "value": r["rss"][-1][1] if r["rss"] else float("nan"), "unit": "MiB"},
     ]
     if r["n_wrong"]:
         args.progress(f"wrong answers (first 10): {r['wrong']}")

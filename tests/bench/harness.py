@@ -84,6 +84,30 @@ def latency_rows(section: str, what: str, samples_us: Sequence[float], keys=("p5
     return rows
 
 
+# -- a service and the processes it started (its MCAP writer) --------------------------------
+def tree_cpu_s(proc) -> float:
+    """User + system CPU seconds of a psutil process and its live descendants."""
+    total = 0.0
+    for p in [proc, *proc.children(recursive=True)]:
+        try:
+            t = p.cpu_times()
+            total += t.user + t.system
+        except Exception:  # a child that just exited
+            pass
+    return total
+
+
+def tree_rss(proc) -> int:
+    """Resident bytes of a psutil process and its live descendants."""
+    total = 0
+    for p in [proc, *proc.children(recursive=True)]:
+        try:
+            total += p.memory_info().rss
+        except Exception:
+            pass
+    return total
+
+
 # -- child processes --------------------------------------------------------------------------
 def child_env() -> dict[str, str]:
     env = dict(os.environ)

@@ -78,7 +78,8 @@ def role_wbik(args) -> int:
     apps = []
     for i, ns in enumerate(names):
         log_path = f"{args.log}/{ns}.mcap" if args.log else None
-        apps.append(ServiceApp(AppOptions(robot="go1", namespace=ns, zenoh=ZenohOptions(mode=mode), log_dir=None, log_path=log_path, stream=stream, log_visuals=not args.no_visuals, busy_poll_s=args.busy_poll_us * 1e-6), session=session))
+        apps.append(ServiceApp(AppOptions(robot="go1", namespace=ns, zenoh=ZenohOptions(mode=mode), log_dir=None, log_path=log_path, stream=stream, log_visuals=not args.no_visuals, busy_poll_s=args.busy_poll_us * 1e-6,
+                                          log_process=False if args.log_in_process else (True if args.robots == 1 else None)), session=session))  # as wbik serve; a fleet process: threads
     _ready(pid=_pid(), keys=[a.service.key_solve for a in apps])
     _wait_for_parent()
     stats = {a.service.key_solve: {"requests": a.service.stats.requests, "replies": a.service.stats.replies, "errors": a.service.stats.errors, "log_dropped": a.mcap.stats.dropped if a.mcap else 0,
@@ -446,6 +447,7 @@ def main(argv=None) -> int:
     sub.choices["wbik"].add_argument("--prefix", default="go1")
     sub.choices["wbik"].add_argument("--log", default=None)
     sub.choices["wbik"].add_argument("--stream-rate", type=float, default=0.0)
+    sub.choices["wbik"].add_argument("--log-in-process", action="store_true", help="the MCAP writer on a thread of the service's process (default: a writer process)")
     sub.choices["wbik"].add_argument("--no-visuals", action="store_true", help="log requests and replies only, no Foxglove channels")
     sub.choices["wbik"].add_argument("--busy-poll-us", type=float, default=DEFAULT_BUSY_POLL_S * 1e6, help="the service's busy-poll window (default: the service's default)")
     st = sub.choices["streamer"]
