@@ -11,6 +11,8 @@
 
 All of them are timed by one client process, in blocks of 100 taken in a fresh random order each
 round, so the speed drift of a shared VM (up to 2× over minutes here) falls on every series alike.
+The target's four series run first, with only their two servers alive; the variants then run
+together, next to the default service again, and are compared within their group.
 Client and servers busy-poll as WbikClient and ``wbik serve`` do by default; the bare get and the
 round trip are also shown with a client that blocks at once, and with neither end polling. A
 solve served by another process over a plain pipe shows what a cross-process request/response
@@ -157,11 +159,18 @@ def run(args) -> list[dict]:
     n, duration = (300, 30.0) if args.quick else (4000, 240.0)
     _, reply_size = measure_solve(20, 5.0)
     poll = DEFAULT_BUSY_WAIT_S * 1e6
-    series = [
+    # 1. the target: the round trip and its anchors, with no other server alive
+    target = [
         {"name": "solve", "kind": "solve"},
         {"name": "handle", "kind": "handle"},
         {"name": "bare", "kind": "get", "server": "bare", "wait_us": poll},
         {"name": "rt", "kind": "get", "server": "wbik", "wait_us": poll, "parse": True},
+    ]
+    got = measure_interleaved(target, n, duration, progress=args.progress, reply_size=reply_size)
+    # 2. the variants, next to the default service again (more servers alive: compare within it)
+    variants = [
+        {"name": "solve-2", "kind": "solve"},
+        {"name": "rt-2", "kind": "get", "server": "wbik", "wait_us": poll},
         {"name": "rt-novis", "kind": "get", "server": "wbik-novis", "wait_us": poll},
         {"name": "rt-nolog", "kind": "get", "server": "wbik-nolog", "wait_us": poll},
         {"name": "rt-logthread", "kind": "get", "server": "wbik-logthread", "wait_us": poll},
@@ -171,12 +180,12 @@ def run(args) -> list[dict]:
         {"name": "pipe", "kind": "pipe", "server_poll_us": DEFAULT_BUSY_POLL_S * 1e6, "wait_us": poll},
         {"name": "pipe-solve", "kind": "pipe", "solve": True, "server_poll_us": DEFAULT_BUSY_POLL_S * 1e6, "wait_us": poll},
     ]
-    got = measure_interleaved(series, n, duration, progress=args.progress, reply_size=reply_size)
+    got.update(measure_interleaved(variants, n // 2, duration, progress=args.progress, reply_size=reply_size))
     lat = {k: v["lat_us"] for k, v in got.items()}
     s, e, b, r = pct(lat["solve"]), pct(lat["handle"]), pct(lat["bare"]), pct(lat["rt"])
     budget = b["p50"] + 1.5 * s["p50"]
-    bb = pct(lat["bare-blocking"])
-    budget_blocking = bb["p50"] + 1.5 * s["p50"]
+    bb, s2 = pct(lat["bare-blocking"]), pct(lat["solve-2"])
+    budget_blocking = bb["p50"] + 1.5 * s2["p50"]
     rows = latency_rows("roundtrip", "solve, in process", lat["solve"])
     rows += latency_rows("roundtrip", "request path, in process (decode, validate, solve, encode)", lat["handle"], anchors={"p50": {"name": "solve p50", "value": s["p50"]}})
     rows += latency_rows("roundtrip", f"bare zenoh get ({reply_size} B reply)", lat["bare"])
@@ -187,6 +196,8 @@ def run(args) -> list[dict]:
     )
     rows += latency_rows("roundtrip", "solve inside the service during the round trip (reply.solve_time_us)", got["rt"]["solve_us"], keys=("p50", "p99"), plot=False,
                          anchors={"p50": {"name": "solve in process", "value": s["p50"]}})
+    rows += latency_rows("roundtrip", "[variants, measured together] solve round trip as above (default service)", lat["rt-2"], keys=("p50", "p90", "p99"),
+                         anchors={"p50": {"name": "solve in process, same group", "value": s2["p50"]}})
     rows += latency_rows("roundtrip", "solve round trip, MCAP log on without visual channels", lat["rt-novis"], keys=("p50", "p90", "p99"))
     rows += latency_rows("roundtrip", "solve round trip, MCAP log off", lat["rt-nolog"], keys=("p50", "p90", "p99"))
     rows += latency_rows("roundtrip", "solve round trip, MCAP writer on a thread of the service (--log-in-process)", lat["rt-logthread"], keys=("p50", "p90", "p99"))
@@ -196,6 +207,6 @@ def run(args) -> list[dict]:
     rows += latency_rows("roundtrip", "solve round trip, neither end busy-polls (--busy-poll-us 0, busy_wait_s=0)", lat["rt-nopoll"], keys=("p50", "p99"), plot=False)
     rows += latency_rows("roundtrip", "one byte to another process and back over a pipe (no Zenoh)", lat["pipe"], keys=("p50", "p99"), plot=False)
     rows += latency_rows("roundtrip", "the stance solve served by another process over a pipe (no Zenoh, no codec)", lat["pipe-solve"], keys=("p50", "p99"), plot=False,
-                         anchors={"p50": {"name": "pipe + solve in process", "value": pct(lat["pipe"])["p50"] + s["p50"]}})
+                         anchors={"p50": {"name": "pipe + solve in process", "value": pct(lat["pipe"])["p50"] + s2["p50"]}})
     rows.append({"section": "roundtrip", "metric": "overhead: p50 round trip − bare get − solve", "value": r["p50"] - b["p50"] - s["p50"], "unit": "us", "anchor": {"name": "request path − solve", "value": e["p50"] - s["p50"]}})
     return rows
