@@ -28,7 +28,7 @@ from mcap_protobuf.decoder import DecoderFactory
 
 from helpers import wait_until
 from conftest import free_port
-from wbik.server.mcaplog.recovery import is_finished
+from wbik.server.mcaplog.recovery import is_finished, is_locked
 from wbik.server.zenoh_config import ZenohOptions
 from wbik.v1 import stream_pb2
 from wbik_client.client import WbikClient, WbikError
@@ -49,19 +49,6 @@ def start_serve(endpoint: str, log_dir: Path, *extra: str) -> subprocess.Popen:
         raise AssertionError("wbik serve did not start:\n" + "".join(seen))
     threading.Thread(target=proc.stdout.read, daemon=True).start()  # drain
     return proc
-
-
-def _unlocked(path: Path) -> bool:
-    """No process holds the writer's flock on ``path`` any more."""
-    import fcntl
-
-    with open(path, "rb") as f:
-        try:
-            fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            return False
-        fcntl.flock(f.fileno(), fcntl.LOCK_UN)
-        return True
 
 
 def stop(proc: subprocess.Popen) -> None:
@@ -121,7 +108,7 @@ def test_sigkill_mid_stream_then_restart_recovers_and_serves(tmp_path):
         os.killpg(proc.pid, signal.SIGKILL)  # the service and its log writer process
         proc.wait(timeout=10)
         (first,) = logs.glob("*.mcap")
-        assert wait_until(lambda: _unlocked(first), 10.0), "the log writer process outlived the kill"
+        assert wait_until(lambda: not is_locked(first), 10.0), "the log writer process outlived the kill"
         assert not is_finished(first), "a SIGKILLed writer cannot have finished its file"
 
         proc = start_serve(endpoint, logs, "--rate", "200", "--cmd-timeout", "2", "--log-visual-rate", "10")

@@ -26,7 +26,6 @@ import importlib
 import json
 import logging
 import os
-import queue
 import struct
 import subprocess
 import sys
@@ -35,7 +34,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from .writer import LogStats, PolledQueue
+from .writer import LogStats, PolledQueue, QueuedTap
 
 log = logging.getLogger("wbik.log")
 
@@ -55,7 +54,7 @@ def _frame(topic: str, cls_name: str, data: bytes, log_ns: int, publish_ns: int)
     return _HEAD.pack(_HEAD.size + len(t) + len(c) + len(data), len(t), len(c), log_ns, publish_ns) + t + c + data
 
 
-class LogProcess:
+class LogProcess(QueuedTap):
     """A :class:`~.writer.McapLog` in a child process, fed through a pipe; same ``log`` / ``latch``
     / ``stats`` / ``path`` / ``close`` as the in-process writer.
 
@@ -110,19 +109,9 @@ class LogProcess:
         self._ready.wait(self._start_timeout if timeout is None else timeout)
         return self._ready.is_set() and not self._dead
 
-    # -- any thread --------------------------------------------------------------------------
-    def log(self, topic: str, message_class: Any, data: bytes, log_time_ns: int, publish_time_ns: int | None = None) -> bool:
-        """Enqueue one message; never blocks. Returns False (and counts a drop) if the queue is full,
-        the log closed or the writer process gone."""
-        if not self._closed and not self._dead:
-            try:
-                self._queue.put_nowait((topic, message_class, data, log_time_ns, publish_time_ns or log_time_ns))
-                return True
-            except queue.Full:
-                pass
-        with self._drop_lock:
-            self.stats.dropped += 1
-        return False
+    # -- any thread (and log(), from QueuedTap) ----------------------------------------------
+    def _accepting(self) -> bool:
+        return not self._closed and not self._dead  # a gone writer: every message is a counted drop
 
     def latch(self, topic: str, message_class: Any, data: bytes, log_time_ns: int | None = None) -> None:
         """Written now and again at the start of every rotated file (the robot description)."""

@@ -126,7 +126,31 @@ class LogStats:
     rotations: int = 0
 
 
-class McapLog:
+class QueuedTap:
+    """What every log front end shares: ``log()`` appends to a bounded :class:`PolledQueue` and
+    counts a drop instead of waiting when it is full or the log no longer accepts messages."""
+
+    _queue: PolledQueue
+    _drop_lock: threading.Lock
+    stats: LogStats
+
+    def _accepting(self) -> bool:
+        return not self._closed
+
+    def log(self, topic: str, message_class: Any, data: bytes, log_time_ns: int, publish_time_ns: int | None = None) -> bool:
+        """Enqueue one message; never blocks. Returns False (and counts a drop) if the queue is full or the log is not accepting."""
+        if self._accepting():
+            try:
+                self._queue.put_nowait((topic, message_class, data, log_time_ns, publish_time_ns or log_time_ns))
+                return True
+            except queue.Full:
+                pass
+        with self._drop_lock:
+            self.stats.dropped += 1
+        return False
+
+
+class McapLog(QueuedTap):
     """A self-describing, crash-tolerant, rotating MCAP log fed from any thread without blocking.
 
     ``flush_interval`` bounds the data a SIGKILL can lose (seconds); ``queue_size`` bounds memory and
@@ -181,19 +205,7 @@ class McapLog:
     def path(self) -> Path:
         return self.stats.path
 
-    # -- any thread --------------------------------------------------------------------------
-    def log(self, topic: str, message_class: Any, data: bytes, log_time_ns: int, publish_time_ns: int | None = None) -> bool:
-        """Enqueue one message; never blocks. Returns False (and counts a drop) if the queue is full or the log closed."""
-        if not self._closed:
-            try:
-                self._queue.put_nowait((topic, message_class, data, log_time_ns, publish_time_ns or log_time_ns))
-                return True
-            except queue.Full:
-                pass
-        with self._drop_lock:
-            self.stats.dropped += 1
-        return False
-
+    # -- any thread (and log(), from QueuedTap) ----------------------------------------------
     def latch(self, topic: str, message_class: Any, data: bytes, log_time_ns: int | None = None) -> None:
         """Write ``data`` now and again at the start of every rotated file (for the robot description);
         stamped ``log_time_ns`` (default: now), written when the writer gets to it."""
