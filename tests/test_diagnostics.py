@@ -190,3 +190,31 @@ def test_batched_diagnostics_match_one_svd_per_leg_and_reuse_given_kinematics(na
             assert d.manipulability == pytest.approx(float(np.prod(s)), rel=1e-12, abs=1e-15)
             assert d.min_singular_value == pytest.approx(float(s[-1]), rel=1e-12, abs=1e-15)
             assert d.near_singular == bool(s[-1] < NEAR_SINGULAR_RATIO * s[0])
+
+
+def test_diagnostics_of_one_robot_from_several_threads_do_not_mix():
+    """A fleet solves the same (cached) robot model on several threads at once."""
+    import sys
+    import threading
+
+    r = load_robot("go1")
+    rng = np.random.default_rng(3)
+    qs = [r.random_q(rng, margin=0.05) for _ in range(2)]
+    expected = [leg_diagnostics(r, q) for q in qs]
+    wrong = [0, 0]
+    interval = sys.getswitchinterval()
+    sys.setswitchinterval(1e-6)  # switch threads as often as the interpreter can
+    try:
+        def run(k):
+            for _ in range(1500):
+                if leg_diagnostics(r, qs[k]) != expected[k]:
+                    wrong[k] += 1
+
+        threads = [threading.Thread(target=run, args=(k,)) for k in range(2)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+    finally:
+        sys.setswitchinterval(interval)
+    assert wrong == [0, 0]

@@ -58,9 +58,9 @@ def test_a_big_message_crosses_the_pipe_whole(tmp_path):
 
 
 def test_a_bad_path_fails_in_the_caller(tmp_path):
-    (tmp_path / "taken.mcap").write_bytes(b"not ours")
-    with pytest.raises(RuntimeError, match="exists"):
-        LogProcess(tmp_path / "taken.mcap")
+    (tmp_path / "a-folder.mcap").mkdir()
+    with pytest.raises(IsADirectoryError, match="a-folder.mcap"):
+        LogProcess(tmp_path / "a-folder.mcap")
 
 
 _SERVICE = textwrap.dedent('''
@@ -80,6 +80,7 @@ def test_sigkill_of_the_service_leaves_a_finished_file_with_everything_sent(tmp_
     path = tmp_path / "killed.mcap"
     proc = subprocess.run([sys.executable, "-c", _SERVICE, str(path), "500"], capture_output=True, text=True, timeout=60)
     assert proc.returncode == -signal.SIGKILL
+    assert "Traceback" not in proc.stderr, proc.stderr  # the writer finished quietly, with nobody to report to
     writer_pid = int(proc.stdout.split()[0])
     assert wait_until(lambda: not os.path.exists(f"/proc/{writer_pid}") or open(f"/proc/{writer_pid}/stat").read().split()[2] == "Z", 20.0)
     assert is_finished(path), "the writer did not finish the file when the service died"
@@ -124,3 +125,35 @@ def test_a_standalone_service_logs_from_a_writer_process_and_a_shared_session_fr
     for name in ("own", "f0", "f1", "forced"):
         meta, msgs = _read(tmp_path / f"{name}.mcap")
         assert is_finished(tmp_path / f"{name}.mcap") and any(t == "/robot_description" for t, *_ in msgs), name
+
+
+def test_a_service_that_fails_to_start_leaves_no_writer_process(router, tmp_path):
+    import psutil
+
+    from wbik.server.app import AppOptions, ServiceApp
+    from wbik.server.zenoh_config import ZenohOptions
+
+    before = {p.pid for p in psutil.Process().children(recursive=True)}
+    with pytest.raises(Exception):  # a workspace file that does not exist: the service cannot start
+        ServiceApp(AppOptions(zenoh=ZenohOptions(mode="peer", connect=[router]), log_path=str(tmp_path / "x.mcap"), workspace=str(tmp_path / "missing.json")))
+    left = [p for p in psutil.Process().children(recursive=True) if p.pid not in before and p.is_running() and p.status() != psutil.STATUS_ZOMBIE]
+    assert not left, [p.cmdline() for p in left]
+    assert is_finished(tmp_path / "x.mcap")  # and the log it had started is finished
+
+
+def test_close_kills_a_writer_that_stopped_reading(tmp_path):
+    log = LogProcess(tmp_path / "stuck.mcap")
+    assert log.wait_ready()
+    os.kill(log._proc.pid, signal.SIGSTOP)  # alive, but reads nothing: the pipe fills, the sender blocks
+    try:
+        big = solve_pb2.SolveRequest(request_id="x" * 200_000).SerializeToString()
+        for i in range(30):  # 6 MB, far beyond the pipe
+            log.log("/big", solve_pb2.SolveRequest, big, 1 + i)
+        assert wait_until(lambda: log._queue.qsize() < 30, 10.0)  # the sender took some and is stuck writing
+        stats = log.close(timeout=2.0)
+    finally:
+        if log._proc.poll() is None:
+            log._proc.kill()
+    assert log._proc.poll() is not None, "the stuck writer process is still there"
+    assert not log._thread.is_alive()
+    assert stats.dropped >= 1  # what never reached the writer is counted

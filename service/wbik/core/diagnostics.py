@@ -95,7 +95,6 @@ class _Stacked:
     def __init__(self, robot: Robot):
         self.fids = [robot.frame_id(f) for f in robot.feet]
         nv = robot.model.nv
-        self.buf = np.empty((6 * len(self.fids), nv))
         rows, cols = zip(*(_leg_index(robot, f)[1] for f in robot.feet))
         self.gather = np.stack([(6 * k + r) * nv + c for k, (r, c) in enumerate(zip(rows, cols))])  # (legs, m, n) flat indices
 
@@ -119,8 +118,9 @@ def leg_diagnostics(robot: Robot, q: np.ndarray, data: pin.Data | None = None) -
     stacked = _Stacked.of(robot)
     if stacked is not None:
         model = robot.model
-        np.concatenate([pin.getFrameJacobian(model, data, f, _LWA) for f in stacked.fids], out=stacked.buf)
-        values = np.linalg.svd(stacked.buf.take(stacked.gather), compute_uv=False)  # one batched SVD, (legs, k)
+        # a fresh array, not a buffer on the robot: several threads may diagnose the same robot at once
+        stack = np.concatenate([pin.getFrameJacobian(model, data, f, _LWA) for f in stacked.fids])
+        values = np.linalg.svd(stack.take(stacked.gather), compute_uv=False)  # one batched SVD, (legs, k)
         if values.shape[1] == 0:
             return [LegDiagnostics(f, 1.0, 0.0, True) for f in robot.feet]
         s_max, s_min = values[:, 0], values[:, -1]

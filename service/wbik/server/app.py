@@ -65,7 +65,17 @@ class ServiceApp:
         self._own_session = session is None
         self.session = session if session is not None else zenoh.open(options.zenoh.to_config())
         self.mcap: McapLog | LogProcess | None = None
+        self.service: IKService | None = None
+        self.stream: StreamService | None = None
         self.recovered: list[RecoveryReport] = []
+        self._closed = False
+        try:
+            self._start(options)
+        except BaseException:  # a bad log path, workspace file or stream option: leave no writer process or session behind
+            self.close()
+            raise
+
+    def _start(self, options: AppOptions) -> None:
         if options.log_path or options.log_dir:
             if options.log_recover and options.log_dir and not options.log_path:
                 self.recovered = recover_directory(options.log_dir)
@@ -78,18 +88,16 @@ class ServiceApp:
             if options.log_process if options.log_process is not None else self._own_session:
                 visuals = {"robot": options.robot, "prefix": prefix, "max_rate": options.log_visual_rate} if options.log_visuals else None
                 self.mcap = LogProcess(path, queue_size=options.log_queue_size, writer=writer, visuals=visuals)
+                if not self.mcap.wait_ready():
+                    log.error("the log writer process did not start: serving without a log (every message is counted as dropped)")
             else:
                 self.mcap = McapLog(path, **writer)
                 if options.log_visuals:
                     VisualChannels(self.robot, self.mcap, prefix=prefix, max_rate=options.log_visual_rate)
-        if isinstance(self.mcap, LogProcess) and not self.mcap.wait_ready():
-            log.error("the log writer process did not start: serving without a log (every message is counted as dropped)")
         self.service = IKService(self.session, self.robot, self.mcap, namespace=options.namespace, workspace=_workspace(options.workspace), busy_poll_s=options.busy_poll_s)
-        self.stream: StreamService | None = None
         if options.stream is not None:
             self.stream = StreamService(self.session, self.robot, self.mcap, namespace=self.service.namespace, options=options.stream)
             self.stream.workspace = self.service.handler.workspace
-        self._closed = False
 
     @property
     def log_path(self) -> Path | None:
@@ -102,7 +110,8 @@ class ServiceApp:
         self._closed = True
         if self.stream is not None:
             self.stream.close()
-        self.service.close()
+        if self.service is not None:
+            self.service.close()
         if self.mcap is not None:
             stats = self.mcap.close()
             log.info("log %s: %d messages written, %d dropped", stats.path, stats.written, stats.dropped)

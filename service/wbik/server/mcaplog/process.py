@@ -26,6 +26,7 @@ import importlib
 import json
 import logging
 import os
+import queue
 import struct
 import subprocess
 import sys
@@ -55,8 +56,10 @@ def _frame(topic: str, cls_name: str, data: bytes, log_ns: int, publish_ns: int)
 
 
 class LogProcess(QueuedTap):
-    """A :class:`~.writer.McapLog` in a child process, fed through a pipe; same ``log`` / ``latch``
-    / ``stats`` / ``path`` / ``close`` as the in-process writer.
+    """A :class:`~.writer.McapLog` in a child process, fed through a pipe; ``log`` / ``latch`` /
+    ``close`` as the in-process writer. Until ``close()`` returns, ``stats`` counts only the
+    drops seen here and ``path`` is the first file; ``close()`` adds the child's counts (written,
+    dropped, rotations, every file). The child warns about its own drops on stderr.
 
     ``writer`` holds McapLog's keyword arguments; ``visuals``, when given, the child's
     VisualChannels: ``{"robot": name or URDF path, "prefix": ..., "max_rate": ...}``.
@@ -70,9 +73,11 @@ class LogProcess(QueuedTap):
         self._closed = False
         self._dead = False
         self._classes: dict[Any, str] = {}
-        self.first_path.parent.mkdir(parents=True, exist_ok=True)
-        if self.first_path.exists() or not os.access(self.first_path.parent, os.W_OK):  # fail here, not in the child
-            raise RuntimeError(f"cannot start a log at {self.first_path}: it exists or its folder is not writable")
+        self.first_path.parent.mkdir(parents=True, exist_ok=True)  # as McapLog: fail here, not in the child
+        if not os.access(self.first_path.parent, os.W_OK):
+            raise PermissionError(f"cannot start a log in {self.first_path.parent}: the folder is not writable")
+        if self.first_path.is_dir():
+            raise IsADirectoryError(f"cannot start a log at {self.first_path}: it is a directory")
         if visuals is not None:  # the robot description is stamped with the log's start, before any message
             visuals = {**visuals, "description_ns": time.time_ns()}
         config = {"path": str(self.first_path), "writer": writer or {}, "visuals": visuals}
@@ -87,17 +92,29 @@ class LogProcess(QueuedTap):
         self._fd = self._proc.stdin.fileno()
         self._start_timeout = start_timeout
         self._ready = threading.Event()  # set once the child answered READY (or failed to)
-        # The child takes a second or two to import; messages queue up meanwhile (the sender waits
-        # for its READY), so starting a service is not held up by it.
+        self._warned = False
+        # The child takes up to a second or two to import. Messages logged meanwhile queue up (the
+        # sender waits for its READY); wait_ready() is for callers that must not go on before the
+        # file is open (ServiceApp does, so a crash right after "serving" still has its log).
         self._thread = threading.Thread(target=self._send, name="wbik-mcap-sender", daemon=True)
         self._thread.start()
 
-    def _read_line(self, timeout: float) -> str:
+    def _read_line(self, prefix: str, timeout: float) -> str:
+        """The child's first stdout line that starts with ``prefix`` (other lines are skipped), or
+        "" at end of file or after ``timeout``."""
         out: list[str] = []
-        t = threading.Thread(target=lambda: out.append(self._proc.stdout.readline().decode(errors="replace")), daemon=True)
+
+        def read() -> None:
+            for raw in self._proc.stdout:
+                line = raw.decode(errors="replace").strip()
+                if line.startswith(prefix):
+                    out.append(line)
+                    return
+
+        t = threading.Thread(target=read, daemon=True)
         t.start()
         t.join(timeout)
-        return out[0].strip() if out else ""
+        return out[0] if out else ""
 
     @property
     def path(self) -> Path:
@@ -119,7 +136,7 @@ class LogProcess(QueuedTap):
 
     # -- sender thread -----------------------------------------------------------------------
     def _send(self) -> None:
-        ready = self._read_line(self._start_timeout)
+        ready = self._read_line("READY", self._start_timeout)
         if not ready.startswith("READY"):
             self._dead = True
             log.error("the MCAP writer process for %s did not start (%s): messages are dropped and counted", self.first_path, ready or "no answer")
@@ -146,27 +163,47 @@ class LogProcess(QueuedTap):
                 with self._drop_lock:
                     self.stats.dropped += 1
                 log.warning("MCAP writer process for %s is gone (%s): further messages are dropped and counted", self.first_path, exc)
+            except Exception:  # a message that cannot be framed (a name over 64 KiB, ...): dropped, counted
+                with self._drop_lock:
+                    self.stats.dropped += 1
+                if not self._warned:
+                    self._warned = True
+                    log.exception("MCAP log %s: a message could not be sent to the writer process (dropped and counted)", self.first_path)
             finally:
                 self._queue.task_done()
 
     def close(self, timeout: float = 60.0) -> LogStats:
-        """Send what is queued, let the writer finish the file, collect its counts. Idempotent."""
+        """Send what is queued, let the writer finish the file, collect its counts (all within
+        ``timeout`` seconds; a writer stuck beyond it is killed). Idempotent."""
         if self._closed:
             return self.stats
+        deadline = time.monotonic() + timeout
         self._closed = True
         self._queue.put(_STOP)
-        self._thread.join(timeout)
+        self._thread.join(max(0.0, deadline - time.monotonic()))
+        if self._thread.is_alive():  # the sender is stuck in a write: the writer no longer reads
+            log.warning("MCAP writer process for %s does not read its pipe: killed", self.first_path)
+            self._proc.kill()
+            self._thread.join(5.0)  # the write fails (EPIPE) and the sender finishes
+        with self._drop_lock:  # anything a racing log() queued behind the stop marker
+            while self._queue.qsize():
+                try:
+                    if self._queue.get(timeout=0) is not _STOP:
+                        self.stats.dropped += 1
+                except queue.Empty:
+                    break
         try:
             self._proc.stdin.close()  # EOF: the writer drains, finishes the file and reports
         except OSError:
             pass
-        line = self._read_line(timeout)
+        line = self._read_line("RESULT ", max(0.0, deadline - time.monotonic()))
         try:
-            self._proc.wait(timeout)
+            self._proc.wait(max(0.1, deadline - time.monotonic()))
         except subprocess.TimeoutExpired:
             self._proc.kill()
             self._proc.wait()
-        if line.startswith("RESULT "):
+        self._proc.stdout.close()
+        if line:
             got = json.loads(line[len("RESULT "):])
             self.stats.paths = [Path(p) for p in got["paths"]]
             self.stats.path = self.stats.paths[-1] if self.stats.paths else self.first_path
@@ -251,8 +288,11 @@ def main(argv: list[str] | None = None) -> int:
                 mcap.log(topic, cls, data, log_ns, publish_ns)
     finally:
         stats = mcap.close()
-        out.write("RESULT " + json.dumps({"paths": [str(p) for p in stats.paths], "written": stats.written, "dropped": stats.dropped, "rotations": stats.rotations}) + "\n")
-        out.flush()
+        try:
+            out.write("RESULT " + json.dumps({"paths": [str(p) for p in stats.paths], "written": stats.written, "dropped": stats.dropped, "rotations": stats.rotations}) + "\n")
+            out.flush()
+        except OSError:  # the service is gone (it died, or stopped listening): the file is finished all the same
+            os.dup2(os.open(os.devnull, os.O_WRONLY), out.fileno())  # so the exit's own flush has somewhere to go
     return 0
 
 
