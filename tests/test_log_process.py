@@ -116,6 +116,9 @@ def test_a_standalone_service_logs_from_a_writer_process_and_a_shared_session_fr
     forced = ServiceApp(AppOptions(log_path=str(tmp_path / "forced.mcap"), namespace="forced", log_process=True), session=shared)
     try:
         assert isinstance(own.mcap, LogProcess) and own.mcap._proc.poll() is None
+        import psutil
+
+        assert psutil.Process(own.mcap._proc.pid).nice() == min(19, psutil.Process().nice() + AppOptions().log_nice)  # gives way to the service
         assert all(type(a.mcap) is McapLog for a in fleet)
         assert isinstance(forced.mcap, LogProcess)
     finally:
@@ -157,3 +160,12 @@ def test_close_kills_a_writer_that_stopped_reading(tmp_path):
     assert log._proc.poll() is not None, "the stuck writer process is still there"
     assert not log._thread.is_alive()
     assert stats.dropped >= 1  # what never reached the writer is counted
+
+
+def test_the_writer_process_runs_at_the_nice_value_asked_for(tmp_path):
+    import psutil
+
+    for nice in (0, 7):
+        with LogProcess(tmp_path / f"n{nice}.mcap", nice=nice) as log:
+            assert log.wait_ready()
+            assert psutil.Process(log._proc.pid).nice() == min(19, psutil.Process().nice() + nice)

@@ -42,6 +42,10 @@ class AppOptions:
     # one of several services sharing a session in one process (a fleet: one writer thread each,
     # rather than a ~120 MiB writer process per robot).
     log_process: bool | None = None
+    # The writer process's nice value: when the CPUs are contended it yields them to the service and
+    # its clients (measured here: round-trip p99 −250 µs, p99.9 −500 µs, p50 +6 %); it needs a few
+    # per cent of a core, and if it falls behind its messages are dropped and counted, never waited for.
+    log_nice: int = 10
     stream: StreamOptions | None = None   # the walking control loop (cmd/base → joints, state); None: off
     workspace: str | None = None          # JSON file of per-foot workspace boxes (server/workspace.py); None: no fence
     busy_poll_s: float = DEFAULT_BUSY_POLL_S  # the solve worker polls this long for the next query before it sleeps (0: off)
@@ -87,7 +91,7 @@ class ServiceApp:
             prefix = f"/wbik/{keyexprs.check_robot_name(options.namespace or self.robot.name)}"
             if options.log_process if options.log_process is not None else self._own_session:
                 visuals = {"robot": options.robot, "prefix": prefix, "max_rate": options.log_visual_rate} if options.log_visuals else None
-                self.mcap = LogProcess(path, queue_size=options.log_queue_size, writer=writer, visuals=visuals)
+                self.mcap = LogProcess(path, queue_size=options.log_queue_size, writer=writer, visuals=visuals, nice=options.log_nice)
                 if not self.mcap.wait_ready():
                     log.error("the log writer process did not start: serving without a log (every message is counted as dropped)")
             else:

@@ -62,10 +62,11 @@ class LogProcess(QueuedTap):
     dropped, rotations, every file). The child warns about its own drops on stderr.
 
     ``writer`` holds McapLog's keyword arguments; ``visuals``, when given, the child's
-    VisualChannels: ``{"robot": name or URDF path, "prefix": ..., "max_rate": ...}``.
+    VisualChannels: ``{"robot": name or URDF path, "prefix": ..., "max_rate": ...}``; ``nice``
+    lowers the child's CPU priority (``os.nice``), so it gives way to the service when they compete.
     """
 
-    def __init__(self, path: str | Path, *, queue_size: int = 65536, writer: dict | None = None, visuals: dict | None = None, start_timeout: float = 60.0):
+    def __init__(self, path: str | Path, *, queue_size: int = 65536, writer: dict | None = None, visuals: dict | None = None, start_timeout: float = 60.0, nice: int = 0):
         self.first_path = Path(path)
         self.stats = LogStats(self.first_path)
         self._queue = PolledQueue(queue_size)
@@ -80,7 +81,7 @@ class LogProcess(QueuedTap):
             raise IsADirectoryError(f"cannot start a log at {self.first_path}: it is a directory")
         if visuals is not None:  # the robot description is stamped with the log's start, before any message
             visuals = {**visuals, "description_ns": time.time_ns()}
-        config = {"path": str(self.first_path), "writer": writer or {}, "visuals": visuals}
+        config = {"path": str(self.first_path), "writer": writer or {}, "visuals": visuals, "nice": int(nice)}
         self._proc = subprocess.Popen([sys.executable, "-m", "wbik.server.mcaplog.process", json.dumps(config)],
                                       stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=_child_env())
         try:
@@ -257,6 +258,8 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     argv = sys.argv[1:] if argv is None else argv
     config = json.loads(argv[0])
+    if config.get("nice"):
+        os.nice(config["nice"])
     logging.basicConfig(level=logging.WARNING, format="wbik-log: %(levelname)s %(message)s")
     mcap = McapLog(config["path"], **config.get("writer", {}))
     if config.get("visuals"):
