@@ -118,7 +118,7 @@ def test_a_standalone_service_logs_from_a_writer_process_and_a_shared_session_fr
         assert isinstance(own.mcap, LogProcess) and own.mcap._proc.poll() is None
         import psutil
 
-        assert psutil.Process(own.mcap._proc.pid).nice() == min(19, psutil.Process().nice() + AppOptions().log_nice)  # gives way to the service
+        assert psutil.Process(own.mcap._proc.pid).nice() == min(19, psutil.Process().nice() + AppOptions().log_nice)
         assert all(type(a.mcap) is McapLog for a in fleet)
         assert isinstance(forced.mcap, LogProcess)
     finally:

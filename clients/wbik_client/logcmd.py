@@ -317,7 +317,7 @@ def serve_log_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--log-visual-rate", type=float, default=10.0, metavar="HZ", help="at most this many visual updates per second of log time (default 10; 0: every reply)")
     g.add_argument("--no-log-recover", action="store_true", help="do not recover unfinished logs found in --log-dir at start")
     g.add_argument("--log-in-process", action="store_true", help="write the log on a thread of the service's process instead of a writer process of its own")
-    g.add_argument("--log-nice", type=int, default=10, metavar="N", help="nice value of the writer process: it yields the CPU to the service when they compete (default 10; 0: same priority)")
+    g.add_argument("--log-nice", type=int, default=0, metavar="N", help="nice value of the writer process; a positive one makes it yield the CPUs to the service (a lower round-trip p99, a higher p50; default 0)")
 
 
 def serve_log_options(args) -> dict[str, Any]:

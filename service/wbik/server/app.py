@@ -42,10 +42,10 @@ class AppOptions:
     # one of several services sharing a session in one process (a fleet: one writer thread each,
     # rather than a ~120 MiB writer process per robot).
     log_process: bool | None = None
-    # The writer process's nice value: when the CPUs are contended it yields them to the service and
-    # its clients (measured here: round-trip p99 −250 µs, p99.9 −500 µs, p50 +6 %); it needs a few
-    # per cent of a core, and if it falls behind its messages are dropped and counted, never waited for.
-    log_nice: int = 10
+    # The writer process's nice value. A positive one makes it yield the CPUs to the service and its
+    # clients when they compete: in A/B runs here the round-trip p99 fell by ~250 µs but the p50 rose
+    # by 6–15 %, so the default is 0. If the writer falls behind, messages are dropped and counted.
+    log_nice: int = 0
     stream: StreamOptions | None = None   # the walking control loop (cmd/base → joints, state); None: off
     workspace: str | None = None          # JSON file of per-foot workspace boxes (server/workspace.py); None: no fence
     busy_poll_s: float = DEFAULT_BUSY_POLL_S  # the solve worker polls this long for the next query before it sleeps (0: off)
