@@ -85,26 +85,6 @@ def measure_edge(n: int, duration: float) -> list[float]:
     return out
 
 
-def measure_roundtrip(n: int, duration: float, log: bool = True, visuals: bool = True, with_solve: bool = False):
-    """Round trips (µs) of one client process → one ``wbik serve`` process, alone (not interleaved);
-    with ``with_solve`` also the service's own solve times from the replies."""
-    ep = endpoint()
-    with tmpdir() as d:
-        server_args = ["--listen", ep] + (["--log", d] if log else []) + ([] if visuals else ["--no-visuals"])
-        with Child("wbik", *server_args) as server:
-            key = server.info["keys"][0]
-            client = Child("client", "--connect", ep, "--keys", key, "--n", n, "--duration", duration, *(["--parse"] if with_solve else []), ready_timeout=0)
-            try:
-                res = client.result(duration + 90)
-            finally:
-                client.close()
-    got = res["per_key"][key]
-    if got["errors"]:
-        raise RuntimeError(f"{got['errors']} requests got no reply")
-    lat = [x / 1000 for x in got["lat_ns"]]
-    return (lat, got["solve_us"]) if with_solve else lat
-
-
 # The servers a mixed measurement can talk to: procs.py role and arguments (the endpoint is added).
 SERVERS = {
     "bare": ("bare", ["--reply-size", "{reply_size}"]),
