@@ -43,6 +43,7 @@ def test_standing_targets_converge(client):
     assert list(reply.joint_names) == GO1.joint_names
     assert within_limits(reply)
     assert reply.iterations >= 1 and reply.solve_time_us > 0
+    assert 0 < reply.solve_cpu_us <= reply.solve_time_us  # the solving thread's CPU time, within its wall time
     config = fk_of_reply(reply)  # the service's answer, checked by independent FK
     for f, target in feet.items():
         assert np.linalg.norm(config.position(f) - target) <= 1e-6

@@ -168,3 +168,39 @@ def test_problem_without_targets_returns_the_seed():
         assert result.status is SolveStatus.CONVERGED and result.iterations == 0
         assert result.residuals == {}
         np.testing.assert_array_equal(result.q, go1.clip(go1.q_stand))
+
+
+def _unreachable(robot):
+    """Many iterations (a foot 1 m under its hip, restarts on): a solve of several milliseconds."""
+    p = near_stance(robot, max_iterations=200, restarts=8, random_seed=3)
+    p.feet[0] = FrameTarget(p.feet[0].frame, p.feet[0].position + [0.0, 0.0, -1.0])
+    return p
+
+
+def test_cpu_time_is_within_the_solve_time_and_shows_waiting(go1):
+    """``cpu_time_s`` is the solving thread's CPU time inside ``solve_time_s``: never more, close to
+    it when the thread ran, well below it when the thread was kept waiting (here for the
+    interpreter lock, by a thread that spins in Python)."""
+    problem = _unreachable(go1)
+    alone = solve(go1, problem)
+    assert 0 < alone.cpu_time_s <= alone.solve_time_s
+    assert alone.restarts > 0  # the long solve it was meant to be
+    stop = threading.Event()
+
+    def spin():
+        while not stop.is_set():
+            pass
+
+    old = sys.getswitchinterval()
+    sys.setswitchinterval(1e-4)
+    rival = threading.Thread(target=spin, daemon=True)
+    rival.start()
+    try:
+        contended = solve(go1, problem)
+    finally:
+        stop.set()
+        rival.join()
+        sys.setswitchinterval(old)
+    assert 0 < contended.cpu_time_s <= contended.solve_time_s
+    # the spinning thread holds the lock about half the time: the solve's wall time grows, its CPU time does not
+    assert contended.cpu_time_s < 0.8 * contended.solve_time_s

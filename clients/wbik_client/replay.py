@@ -5,7 +5,7 @@ and logged) to ``wbik/<namespace>/solve``, as fast as possible or at the logged 
 logged``, optionally ``--speed``). Each new answer is compared with the logged one:
 
 * **bit-identical** — both are SolveReplies and their serialisations are equal once
-  ``solve_time_us`` (a wall-clock measurement, different on every run) is cleared in both; or both
+  ``solve_time_us`` and ``solve_cpu_us`` (measured times, different on every run) are cleared in both; or both
   are ErrorReplies with equal bytes. Every other field — request_id, client_stamp, robot,
   joint_names, joint_positions, base, status, residuals, iterations, max_residual, message — is
   compared bit for bit;
@@ -37,10 +37,12 @@ from .logcmd import Exchange, LogSet
 
 
 def canonical(reply: solve_pb2.SolveReply) -> bytes:
-    """The reply's bytes with ``solve_time_us`` cleared: what must be bit-identical across runs."""
+    """The reply's bytes with its measured times (``solve_time_us``, ``solve_cpu_us``) cleared:
+    what must be bit-identical across runs."""
     r = solve_pb2.SolveReply()
     r.CopyFrom(reply)
     r.ClearField("solve_time_us")
+    r.ClearField("solve_cpu_us")
     return r.SerializeToString(deterministic=True)
 
 
@@ -87,7 +89,7 @@ class ReplayReport:
     def format(self) -> str:
         n = len(self.comparisons)
         fails = self.failures()
-        lines = [f"replayed {n} requests: {self.identical} bit-identical (all fields but solve_time_us), {n - self.identical} different, {len(fails)} beyond tolerance"]
+        lines = [f"replayed {n} requests: {self.identical} bit-identical (all fields but the measured times), {n - self.identical} different, {len(fails)} beyond tolerance"]
         if n:
             jd = max(c.max_joint_diff for c in self.comparisons)
             bd = max(c.base_diff for c in self.comparisons)
@@ -230,7 +232,7 @@ def add_parser(sub) -> None:
     p.add_argument("--pace", choices=["max", "logged"], default="max", help="as fast as possible (default) or at the logged request times")
     p.add_argument("--speed", type=float, default=1.0, help="with --pace logged: time scale (2 = twice as fast)")
     p.add_argument("--tolerance", type=float, default=1e-9, help="largest joint (rad) or base (m) difference accepted (default 1e-9)")
-    p.add_argument("--exact", action="store_true", help="fail unless every answer is bit-identical (all fields but solve_time_us)")
+    p.add_argument("--exact", action="store_true", help="fail unless every answer is bit-identical (all fields but solve_time_us and solve_cpu_us)")
     p.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for each answer")
     p.add_argument("--progress", action=__import__("argparse").BooleanOptionalAction, default=None, help="progress bar on stderr (default: when stderr is a terminal)")
     from .cli import zenoh_args

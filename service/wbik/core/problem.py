@@ -101,6 +101,7 @@ class IKResult:
     diagnostics: list = field(default_factory=list)  # core.diagnostics.LegDiagnostics per foot, at q
     restarts: int = 0              # multistart restarts run (0: the local solve from the seed only)
     cost: float = float("nan")     # ½ Σ_tracked ‖W e‖² at q, the value the stall rule watches
+    cpu_time_s: float = 0.0        # CPU time of the solving thread within solve_time_s (less: it was kept waiting)
 
     @property
     def max_residual(self) -> float:

@@ -399,6 +399,7 @@ def prepared(robot: Robot, problem: IKProblem) -> tuple[list[Task], list[Limit],
 def solve(robot: Robot, problem: IKProblem) -> IKResult:
     """Solve ``problem`` on ``robot``; never raises for an unreachable target (see the module doc)."""
     t0 = time.perf_counter()
+    c0 = time.thread_time()  # read inside the wall-clock span, so cpu_time_s ≤ solve_time_s
     opts = problem.options
     seed_q = robot.clip(problem.seed if problem.seed is not None else robot.q_stand)
     tasks, limits, ev = prepared(robot, problem)
@@ -431,4 +432,6 @@ def solve(robot: Robot, problem: IKProblem) -> IKResult:
     # part of the answer, so inside the timed span; from the kinematics at best.q when the last
     # evaluation was there (the usual case), instead of computing them again
     diagnostics = leg_diagnostics(robot, best.q, ev.data if ev.fast and ev.last_q is best.q else None)
-    return IKResult(q=best.q, status=best.status, iterations=iterations, residuals=residuals, solve_time_s=time.perf_counter() - t0, message=message, restarts=restarts, cost=best.cost, diagnostics=diagnostics)
+    cpu = time.thread_time() - c0
+    return IKResult(q=best.q, status=best.status, iterations=iterations, residuals=residuals, solve_time_s=time.perf_counter() - t0, message=message, restarts=restarts, cost=best.cost, diagnostics=diagnostics,
+                    cpu_time_s=cpu)

@@ -290,6 +290,7 @@ def result_to_reply(robot: Robot, req: solve_pb2.SolveRequest, result: IKResult,
         restarts=result.restarts,
         cost=result.cost,
         solve_time_us=result.solve_time_s * 1e6,
+        solve_cpu_us=result.cpu_time_s * 1e6,
         max_residual=result.max_residual,
         message="; ".join(m for m in (result.message, note) if m),
     )

@@ -130,7 +130,7 @@ class TaskResidual(_message.Message):
     def __init__(self, name: _Optional[str] = ..., residual: _Optional[float] = ...) -> None: ...
 
 class SolveReply(_message.Message):
-    __slots__ = ("request_id", "client_stamp", "robot", "joint_names", "joint_positions", "base", "status", "residuals", "iterations", "solve_time_us", "max_residual", "message", "restarts", "cost", "legs")
+    __slots__ = ("request_id", "client_stamp", "robot", "joint_names", "joint_positions", "base", "status", "residuals", "iterations", "solve_time_us", "max_residual", "message", "restarts", "cost", "solve_cpu_us", "legs")
     REQUEST_ID_FIELD_NUMBER: _ClassVar[int]
     CLIENT_STAMP_FIELD_NUMBER: _ClassVar[int]
     ROBOT_FIELD_NUMBER: _ClassVar[int]
@@ -145,6 +145,7 @@ class SolveReply(_message.Message):
     MESSAGE_FIELD_NUMBER: _ClassVar[int]
     RESTARTS_FIELD_NUMBER: _ClassVar[int]
     COST_FIELD_NUMBER: _ClassVar[int]
+    SOLVE_CPU_US_FIELD_NUMBER: _ClassVar[int]
     LEGS_FIELD_NUMBER: _ClassVar[int]
     request_id: str
     client_stamp: _timestamp_pb2.Timestamp
@@ -160,8 +161,9 @@ class SolveReply(_message.Message):
     message: str
     restarts: int
     cost: float
+    solve_cpu_us: float
     legs: _containers.RepeatedCompositeFieldContainer[LegDiagnostics]
-    def __init__(self, request_id: _Optional[str] = ..., client_stamp: _Optional[_Union[datetime.datetime, _timestamp_pb2.Timestamp, _Mapping]] = ..., robot: _Optional[str] = ..., joint_names: _Optional[_Iterable[str]] = ..., joint_positions: _Optional[_Iterable[float]] = ..., base: _Optional[_Union[_common_pb2.Pose, _Mapping]] = ..., status: _Optional[_Union[SolveStatus, str]] = ..., residuals: _Optional[_Iterable[_Union[TaskResidual, _Mapping]]] = ..., iterations: _Optional[int] = ..., solve_time_us: _Optional[float] = ..., max_residual: _Optional[float] = ..., message: _Optional[str] = ..., restarts: _Optional[int] = ..., cost: _Optional[float] = ..., legs: _Optional[_Iterable[_Union[LegDiagnostics, _Mapping]]] = ...) -> None: ...
+    def __init__(self, request_id: _Optional[str] = ..., client_stamp: _Optional[_Union[datetime.datetime, _timestamp_pb2.Timestamp, _Mapping]] = ..., robot: _Optional[str] = ..., joint_names: _Optional[_Iterable[str]] = ..., joint_positions: _Optional[_Iterable[float]] = ..., base: _Optional[_Union[_common_pb2.Pose, _Mapping]] = ..., status: _Optional[_Union[SolveStatus, str]] = ..., residuals: _Optional[_Iterable[_Union[TaskResidual, _Mapping]]] = ..., iterations: _Optional[int] = ..., solve_time_us: _Optional[float] = ..., max_residual: _Optional[float] = ..., message: _Optional[str] = ..., restarts: _Optional[int] = ..., cost: _Optional[float] = ..., solve_cpu_us: _Optional[float] = ..., legs: _Optional[_Iterable[_Union[LegDiagnostics, _Mapping]]] = ...) -> None: ...
 
 class LegDiagnostics(_message.Message):
     __slots__ = ("foot", "manipulability", "min_singular_value", "near_singular")
