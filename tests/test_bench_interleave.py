@@ -24,6 +24,7 @@ def test_every_series_of_an_interleaved_plan_is_measured():
         {"name": "rt", "kind": "get", "server": "wbik-nolog", "wait_us": 0, "parse": True},
         {"name": "pipe", "kind": "pipe", "server_poll_us": 1000, "wait_us": 2000},
         {"name": "pipe-solve", "kind": "pipe", "solve": True, "server_poll_us": 0, "wait_us": 0},
+        {"name": "solve-cold", "kind": "solve", "server": "bare", "wait_us": 0},
     ]
     n, block = 30, 10
     got = bench_roundtrip.measure_interleaved(series, n, duration=60.0, block=block, reply_size=600)
@@ -36,4 +37,6 @@ def test_every_series_of_an_interleaved_plan_is_measured():
     # the parsed replies carry the service's own solve time; unparsed series carry none
     assert len(got["rt"]["solve_us"]) == len(got["rt"]["lat_us"])
     assert all(x > 0 for x in got["rt"]["solve_us"])
+    assert len(got["rt"]["cpu_us"]) == len(got["rt"]["solve_us"])
+    assert all(0 < c <= w for c, w in zip(got["rt"]["cpu_us"], got["rt"]["solve_us"]))
     assert not got["bare"]["solve_us"]

@@ -1,6 +1,8 @@
 """Solve round trip over Zenoh, next to its parts, all measured in one run and interleaved.
 
-- ``solve``: the IK core alone (``wbik.core.solve`` on the decoded stance problem);
+- ``solve``: the IK core alone (``wbik.core.solve`` on the decoded stance problem), back to back;
+  and each right after an untimed bare get, to show how much slower it runs on the caches that
+  a network round leaves behind (as every solve inside a service does);
 - ``request path``: the service's whole path without the network (``SolveHandler.handle``: decode,
   validate, solve, encode);
 - ``bare get``: eclipse-zenoh's own floor, a queryable answering a reply-sized payload;
@@ -99,11 +101,12 @@ SERVERS = {
 def measure_interleaved(series: list[dict], n: int, duration: float, block: int = 100, progress=None, reply_size: int = 488) -> dict[str, dict]:
     """Latency series measured in interleaved blocks by one client process (procs.py ``mix``).
 
-    A series is ``{"name", "kind": "solve" | "handle" | "get", ...}``; a ``get`` series names its
+    A series is ``{"name", "kind": "solve" | "handle" | "get", ...}``; a ``get`` series (and a ``solve`` series to be timed right after a get) names its
     server (a key of :data:`SERVERS`), started here once and shared by the series that use it.
-    Returns, per series name, ``{"lat_us": [...], "solve_us": [...], "errors": k}``.
+    Returns, per series name, ``{"lat_us": [...], "solve_us": [...], "cpu_us": [...], "errors": k}``
+    (the service's solve time and its solving thread's CPU time, from parsed replies).
     """
-    wanted = sorted({s["server"] for s in series if s["kind"] == "get"})
+    wanted = sorted({s["server"] for s in series if s.get("server")})
     with tmpdir() as d, ExitStack() as stack:
         plan_series = []
         where = {}
@@ -117,7 +120,7 @@ def measure_interleaved(series: list[dict], n: int, duration: float, block: int 
             where[name] = (ep, child.info["keys"][0])
         for s in series:
             entry = {k: v for k, v in s.items() if k != "server"}
-            if s["kind"] == "get":
+            if s.get("server"):
                 entry["connect"], entry["key"] = where[s["server"]]
             plan_series.append(entry)
         plan = {"series": plan_series, "n": n, "block": block, "duration": duration, "seed": 1}
@@ -145,6 +148,7 @@ def run(args) -> list[dict]:
         {"name": "handle", "kind": "handle"},
         {"name": "bare", "kind": "get", "server": "bare", "wait_us": poll},
         {"name": "rt", "kind": "get", "server": "wbik", "wait_us": poll, "parse": True},
+        {"name": "solve-cold", "kind": "solve", "server": "bare", "wait_us": poll},  # each solve right after an untimed bare get
     ]
     got = measure_interleaved(target, n, duration, progress=args.progress, reply_size=reply_size)
     # 2. the variants, next to the default service again (more servers alive: compare within it)
@@ -167,6 +171,8 @@ def run(args) -> list[dict]:
     bb, s2 = pct(lat["bare-blocking"]), pct(lat["solve-2"])
     budget_blocking = bb["p50"] + 1.5 * s2["p50"]
     rows = latency_rows("roundtrip", "solve, in process", lat["solve"])
+    rows += latency_rows("roundtrip", "solve, in process, each right after a bare get (the caches a network round leaves)", lat["solve-cold"], keys=("p50", "p99"), plot=False,
+                         anchors={"p50": {"name": "solve in process, back to back", "value": s["p50"]}})
     rows += latency_rows("roundtrip", "request path, in process (decode, validate, solve, encode)", lat["handle"], anchors={"p50": {"name": "solve p50", "value": s["p50"]}})
     rows += latency_rows("roundtrip", f"bare zenoh get ({reply_size} B reply)", lat["bare"])
     rows += latency_rows(
@@ -176,6 +182,8 @@ def run(args) -> list[dict]:
     )
     rows += latency_rows("roundtrip", "solve inside the service during the round trip (reply.solve_time_us)", got["rt"]["solve_us"], keys=("p50", "p99"), plot=False,
                          anchors={"p50": {"name": "solve in process", "value": s["p50"]}})
+    rows += latency_rows("roundtrip", "CPU time of the service's solving thread within that solve (reply.solve_cpu_us)", got["rt"]["cpu_us"], keys=("p50", "p99"), plot=False,
+                         anchors={"p50": {"name": "its wall time", "value": pct(got["rt"]["solve_us"])["p50"]}})
     rows += latency_rows("roundtrip", "[variants, measured together] solve round trip as above (default service)", lat["rt-2"], keys=("p50", "p90", "p99"),
                          anchors={"p50": {"name": "solve in process, same group", "value": s2["p50"]}})
     rows += latency_rows("roundtrip", "solve round trip, MCAP log on without visual channels", lat["rt-novis"], keys=("p50", "p90", "p99"))

@@ -213,8 +213,10 @@ def role_mix(args) -> int:
     a series is ``{"name", "kind": "solve" | "handle" | "get", "connect": EP, "key": K,
     "wait_us": W, "parse": bool}``: ``solve`` is the core's solve of the stance problem in this
     process, ``handle`` the service's request path in this process (no transport, no log), ``get``
-    a Zenoh get waited for with a ``wait_us`` busy-poll (0: block at once). Each round runs one
-    block of every series, in a fresh random order.
+    a Zenoh get waited for with a ``wait_us`` busy-poll (0: block at once). A ``solve`` with a
+    ``connect`` and ``key`` first makes an untimed get there, so the timed solve starts with the
+    caches a network round has left, as a solve inside a service does. Each round runs one block
+    of every series, in a fresh random order.
     """
     import numpy as np
     from harness import stance_request
@@ -233,7 +235,7 @@ def role_mix(args) -> int:
     handler = SolveHandler(robot)
     sessions = {}
     for s in series:
-        if s["kind"] == "get" and s["connect"] not in sessions:
+        if s.get("connect") and s["connect"] not in sessions:
             sessions[s["connect"]] = zenoh.open(ZenohOptions(mode="client", connect=[s["connect"]]).to_config())
     reply = solve_pb2.SolveReply()
     pipes, pipe_children = {}, []
@@ -250,6 +252,8 @@ def role_mix(args) -> int:
         """One sample (ns) of series s, and the reply bytes for a get (b"" when none came)."""
         kind = s["kind"]
         if kind == "solve":
+            if s.get("connect"):  # a network round first, untimed: the solve starts as it does in a service
+                fetch(s, payload)
             t0 = time.perf_counter_ns()
             solve(robot, problem)
             return time.perf_counter_ns() - t0, None
@@ -263,16 +267,19 @@ def role_mix(args) -> int:
             os.write(w, b"s" if s.get("solve") else b"0")
             _read_byte(r, s.get("wait_us", 0) * 1e-6)
             return time.perf_counter_ns() - t0, None
-        session = sessions[s["connect"]]
         t0 = time.perf_counter_ns()
-        try:
-            rep = receive(session.get(s["key"], payload=payload, timeout=2.0), s.get("wait_us", 0) * 1e-6)
-        except zenoh.ZError:
-            rep = None
+        rep = fetch(s, payload)
         t1 = time.perf_counter_ns()
         return t1 - t0, (rep.ok.payload.to_bytes() if rep is not None and rep.ok is not None else b"")
 
-    out = {s["name"]: {"lat_us": [], "solve_us": [], "errors": 0} for s in series}
+    def fetch(s, payload: bytes):
+        """One Zenoh get of series s: its first reply, or None."""
+        try:
+            return receive(sessions[s["connect"]].get(s["key"], payload=payload, timeout=2.0), s.get("wait_us", 0) * 1e-6)
+        except zenoh.ZError:
+            return None
+
+    out = {s["name"]: {"lat_us": [], "solve_us": [], "cpu_us": [], "errors": 0} for s in series}
     for s in series:  # every key answers before anything is timed
         deadline = time.monotonic() + 20
         while s["kind"] == "get" and time.monotonic() < deadline:
@@ -299,6 +306,7 @@ def role_mix(args) -> int:
                     if data and s.get("parse"):  # the service's own solve time (outside the timing)
                         reply.ParseFromString(data)
                         o["solve_us"].append(reply.solve_time_us)
+                        o["cpu_us"].append(reply.solve_cpu_us)
                 else:
                     o["errors"] += 1
     for session in sessions.values():
