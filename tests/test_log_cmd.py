@@ -53,6 +53,8 @@ def test_info_counts_rates_status_latency_errors(session, capsys):
     assert info["error_codes"] == {"UNKNOWN_FRAME": 1, "NON_FINITE": 1}
     assert info["latency_ms"]["p50"] > 0 and info["latency_ms"]["max"] >= info["latency_ms"]["p99"] >= info["latency_ms"]["p50"]
     assert info["solve_time_us"]["max"] == pytest.approx(max(r.solve_time_us for r in replies))
+    assert info["solve_cpu_us"]["max"] == pytest.approx(max(r.solve_cpu_us for r in replies))
+    assert 0 < info["solve_cpu_us"]["p50"] <= info["solve_time_us"]["p50"]
     assert info["duration_s"] > 0 and info["files"][0]["complete"]
     assert info["dropped"] == 0
     assert main(["log", "info", str(path)]) == 0
@@ -68,6 +70,7 @@ def test_export_csv_has_one_row_per_request(session, tmp_path, capsys):
     assert [r["request_id"] for r in rows] == [f"i{k}" for k in range(8)] + ["e-frame", "e-nan"]
     for row, rep in zip(rows, replies):
         assert row["outcome"] == "reply" and int(row["iterations"]) == rep.iterations
+        assert float(row["solve_cpu_us"]) == rep.solve_cpu_us and float(row["solve_time_us"]) == rep.solve_time_us
         assert [float(row[f"q_{j}"]) for j in rep.joint_names] == list(rep.joint_positions)  # repr() round-trips floats exactly
         assert float(row["target_RR_foot_z"]) == pytest.approx(0.01 * int(row["request_id"][1:]))
         assert float(row["latency_ms"]) > 0

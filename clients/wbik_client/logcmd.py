@@ -8,7 +8,7 @@
 
 Several files (a rotated log) are read as one, in order. Latency here is the service's own time
 from receiving a request to sending its answer (the two messages' MCAP ``log_time``);
-``solve_time_us`` is the part spent in the IK core.
+``solve_time_us`` is the part spent in the IK core, ``solve_cpu_us`` its thread's CPU time within it.
 """
 
 from __future__ import annotations
@@ -148,6 +148,7 @@ def log_info(paths: Iterable[str | Path]) -> dict[str, Any]:
         "error_examples": examples,
         "latency_ms": _pct([e.latency_ns / 1e6 for e in ex if e.latency_ns is not None]),
         "solve_time_us": _pct([e.reply.solve_time_us for e in replies]),
+        "solve_cpu_us": _pct([e.reply.solve_cpu_us for e in replies]),
         "iterations": _pct([e.reply.iterations for e in replies]),
         "max_residual": _pct([e.reply.max_residual for e in replies]),
         "dropped": sum(int(c.metadata.get("wbik.log", {}).get("dropped", 0)) for c in logs.files),
@@ -190,6 +191,7 @@ def print_info(info: dict[str, Any], out=None) -> None:
         w("status    " + ", ".join(f"{k} {v}" for k, v in info["status"].items()) + "\n")
     w(f"latency   {_fmt_stats(info['latency_ms'], 'ms')}  (service receive → answer)\n")
     w(f"solve     {_fmt_stats(info['solve_time_us'], 'µs', '{:.0f}')}  (IK core)\n")
+    w(f"solve cpu {_fmt_stats(info['solve_cpu_us'], 'µs', '{:.0f}')}  (its thread's CPU time: less than the above when it was kept waiting)\n")
     w(f"iters     {_fmt_stats(info['iterations'], '', '{:.0f}')}\n")
     w(f"residual  {_fmt_stats(info['max_residual'], 'm', '{:.2e}')}\n")
     if info["error_codes"]:
@@ -209,7 +211,7 @@ def export_rows(paths: Iterable[str | Path]) -> tuple[list[str], list[list[Any]]
                 frames.append(t.frame)
         if e.reply is not None and not joints:
             joints = list(e.reply.joint_names)
-    header = ["request_id", "request_time_ns", "client_stamp_ns", "answer_time_ns", "latency_ms", "outcome", "status", "iterations", "solve_time_us", "max_residual",
+    header = ["request_id", "request_time_ns", "client_stamp_ns", "answer_time_ns", "latency_ms", "outcome", "status", "iterations", "solve_time_us", "solve_cpu_us", "max_residual",
               "error_code", "error_field", "error_message", "base_x", "base_y", "base_z", "base_qx", "base_qy", "base_qz", "base_qw"]
     header += [f"target_{f}_{a}" for f in frames for a in "xyz"]
     header += ["reply_base_x", "reply_base_y", "reply_base_z", "reply_base_qx", "reply_base_qy", "reply_base_qz", "reply_base_qw"]
@@ -221,7 +223,7 @@ def export_rows(paths: Iterable[str | Path]) -> tuple[list[str], list[list[Any]]
         row: list[Any] = [rid, e.request_time or "", req.client_stamp.ToNanoseconds() if req is not None and req.HasField("client_stamp") else "", e.answer_time or "",
                           f"{e.latency_ns / 1e6:.6f}" if e.latency_ns is not None else "",
                           "reply" if rep is not None else ("error" if err is not None else "none")]
-        row += [solve_pb2.SolveStatus.Name(rep.status).removeprefix("SOLVE_STATUS_"), rep.iterations, repr(rep.solve_time_us), repr(rep.max_residual)] if rep is not None else ["", "", "", ""]
+        row += [solve_pb2.SolveStatus.Name(rep.status).removeprefix("SOLVE_STATUS_"), rep.iterations, repr(rep.solve_time_us), repr(rep.solve_cpu_us), repr(rep.max_residual)] if rep is not None else ["", "", "", "", ""]
         row += [solve_pb2.ErrorCode.Name(err.code).removeprefix("ERROR_CODE_"), err.field, err.message] if err is not None else ["", "", ""]
         if req is not None and req.HasField("base"):
             p, o = req.base.pose.position, req.base.pose.orientation
