@@ -48,17 +48,18 @@ POLL_S = 0.002  # how often an idle writer looks for new messages (no per-messag
 
 
 class PolledQueue:
-    """A bounded FIFO whose producer never wakes the consumer.
+    """A bounded FIFO whose producer does not wake the consumer on every put.
 
     ``queue.Queue`` signals a condition variable on every put: one futex wake-up and a thread
     switch per logged message, which on a 2-core machine is paid by the request path. Here a put is
-    a deque append under an uncontended lock, and the writer thread polls every ``POLL_S`` while
+    a deque append under an uncontended lock, and the consumer looks again every ``poll_s`` while
     idle (it drains bursts without sleeping). Same interface as the parts of ``queue.Queue`` the
     writer uses: put_nowait / put / get(timeout) / task_done / join.
     """
 
-    def __init__(self, maxsize: int):
+    def __init__(self, maxsize: int, poll_s: float = POLL_S):
         self.maxsize = maxsize
+        self.poll_s = poll_s
         self._items: collections.deque = collections.deque()
         self._lock = threading.Lock()
         self._unfinished = 0
@@ -81,10 +82,10 @@ class PolledQueue:
             try:
                 return self._items.popleft()
             except IndexError:
-                left = POLL_S if deadline is None else deadline - time.monotonic()
+                left = self.poll_s if deadline is None else deadline - time.monotonic()
                 if left <= 0:
                     raise queue.Empty from None
-                time.sleep(min(POLL_S, left))
+                time.sleep(min(self.poll_s, left))
 
     def task_done(self) -> None:
         with self._lock:
@@ -92,7 +93,7 @@ class PolledQueue:
 
     def join(self) -> None:
         while self._unfinished > 0:
-            time.sleep(POLL_S)
+            time.sleep(min(self.poll_s, POLL_S))
 
     def qsize(self) -> int:
         return len(self._items)
