@@ -12,7 +12,7 @@ shares out preemptively.
 
 Crash behaviour: if the service dies (even by SIGKILL) the pipe closes, and the writer finishes
 the file and exits (only what was still in the service's queue is lost: the sender takes it in
-batches, every ``SENDER_POLL_S`` = 20 ms at most). If the writer dies, the
+batches, every ``writer.POLL_S`` = 20 ms at most). If the writer dies, the
 service goes on: from then on every message is counted as dropped, with a warning. If both die at
 once, the file is unfinished, and the next start recovers it (see ``recovery.py``).
 
@@ -45,13 +45,6 @@ _LATCH_NS = -1
 _STOP = object()
 _PIPE_BYTES = 1 << 20  # the pipe's capacity (Linux F_SETPIPE_SZ), so a burst does not block the sender
 _F_SETPIPE_SZ = 1031
-# How often the idle sender looks for queued messages. Each look takes the GIL, and a look that
-# falls in the middle of a solve holds the solve up; fewer looks send bigger batches. One-off A/B,
-# interleaved, back-to-back Go1 solves, round-trip p50: 937 µs at 2 ms (the writer's own poll),
-# 903 µs at 10 ms, 879 µs at 20 ms, 875 µs at 50 ms, 833 µs with the log off. The price: a service
-# killed by SIGKILL loses up to this long of messages (what was still in its queue). Waking the
-# sender after each reply instead was tried and gave the gain back (920 against 876 µs).
-SENDER_POLL_S = 0.02
 
 
 def _class_name(cls: Any) -> str:
@@ -77,7 +70,7 @@ class LogProcess(QueuedTap):
     def __init__(self, path: str | Path, *, queue_size: int = 65536, writer: dict | None = None, visuals: dict | None = None, start_timeout: float = 60.0, nice: int = 0):
         self.first_path = Path(path)
         self.stats = LogStats(self.first_path)
-        self._queue = PolledQueue(queue_size, poll_s=SENDER_POLL_S)
+        self._queue = PolledQueue(queue_size)
         self._drop_lock = threading.Lock()
         self._closed = False
         self._dead = False

@@ -44,7 +44,14 @@ _STOP = object()
 _LATCH = object()
 YIELD_S = 0.0005  # longest stretch the writer thread holds the GIL while draining a burst
 
-POLL_S = 0.002  # how often an idle writer looks for new messages (no per-message wake-up)
+# How often an idle consumer (a writer thread, the writer process's sender, the visual channels)
+# looks for new messages: no wake-up per message. Each look takes the GIL, and a look that falls in
+# the middle of a solve holds the solve up; fewer looks take bigger batches. One-off A/B,
+# interleaved, back-to-back Go1 solves, round-trip p50 with the writer process: 937 µs at 2 ms,
+# 903 µs at 10 ms, 879 µs at 20 ms, 875 µs at 50 ms, 833 µs with the log off. Waking the consumer
+# after each reply instead was tried and gave the gain back (920 against 876 µs). The price: a
+# service killed by SIGKILL also loses what waited in its queue, up to this long of messages.
+POLL_S = 0.02
 
 
 class PolledQueue:
@@ -93,7 +100,7 @@ class PolledQueue:
 
     def join(self) -> None:
         while self._unfinished > 0:
-            time.sleep(min(self.poll_s, POLL_S))
+            time.sleep(0.001)  # close() waits here: no need to wait a whole poll
 
     def qsize(self) -> int:
         return len(self._items)
