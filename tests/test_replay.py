@@ -91,7 +91,7 @@ def test_replay_is_bit_identical_on_a_fresh_service(recorded, fresh_service, rou
             ra, rb = solve_pb2.SolveReply.FromString(a.data), solve_pb2.SolveReply.FromString(b.data)
             assert canonical(ra) == canonical(rb)
             assert list(ra.joint_positions) == list(rb.joint_positions)  # floats compared with ==, not a tolerance
-            assert ra.solve_time_us > 0 and rb.solve_time_us > 0  # the one field that is a measurement
+            assert ra.solve_time_us > 0 and rb.solve_time_us > 0  # measured times (solve_cpu_us too) are the only fields that may differ
         else:
             assert a.data == b.data
 

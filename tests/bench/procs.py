@@ -253,7 +253,9 @@ def role_mix(args) -> int:
         kind = s["kind"]
         if kind == "solve":
             if s.get("connect"):  # a network round first, untimed: the solve starts as it does in a service
-                fetch(s, payload)
+                rep = fetch(s, payload)
+                if rep is None or rep.ok is None:
+                    return 0, b""  # counted as an error of the series
             t0 = time.perf_counter_ns()
             solve(robot, problem)
             return time.perf_counter_ns() - t0, None

@@ -12,7 +12,7 @@ shares out preemptively.
 
 Crash behaviour: if the service dies (even by SIGKILL) the pipe closes, and the writer finishes
 the file and exits (only what was still in the service's queue is lost: the sender takes it in
-batches, every ``writer.POLL_S`` = 20 ms at most). If the writer dies, the
+batches every ``writer.POLL_S`` = 20 ms, so usually the last 20 ms, more if it had fallen behind). If the writer dies, the
 service goes on: from then on every message is counted as dropped, with a warning. If both die at
 once, the file is unfinished, and the next start recovers it (see ``recovery.py``).
 

@@ -7,8 +7,9 @@ for the wire — into a bounded queue; when the queue is full the message is *dr
 * it registers each channel with the protobuf schema of its class (a FileDescriptorSet, so every log
   is self-describing) and writes messages into zstd chunks;
 * every ``flush_interval`` seconds it closes the open chunk and hands it to the OS, so a process
-  killed with SIGKILL loses at most the last ``flush_interval`` of messages (the page cache outlives
-  the process; a power cut is another matter, see ``fsync``);
+  killed with SIGKILL loses the last ``flush_interval`` of messages, plus what still waited in the
+  queue (up to ``POLL_S``, more if the writer had fallen behind; the page cache outlives the
+  process; a power cut is another matter, see ``fsync``);
 * it rotates to a new file when the current one reaches ``max_bytes`` or has been open for
   ``max_duration`` seconds: ``NAME.mcap``, ``NAME.001.mcap``, ``NAME.002.mcap``, …; *latched*
   messages (the robot description) are repeated at the start of every file;
@@ -50,7 +51,8 @@ YIELD_S = 0.0005  # longest stretch the writer thread holds the GIL while draini
 # interleaved, back-to-back Go1 solves, round-trip p50 with the writer process: 937 µs at 2 ms,
 # 903 µs at 10 ms, 879 µs at 20 ms, 875 µs at 50 ms, 833 µs with the log off. Waking the consumer
 # after each reply instead was tried and gave the gain back (920 against 876 µs). The price: a
-# service killed by SIGKILL also loses what waited in its queue, up to this long of messages.
+# service killed by SIGKILL also loses what waited in its queue (this long of messages, more if the
+# consumer had fallen behind), and close() takes up to this long more.
 POLL_S = 0.02
 
 
@@ -161,7 +163,7 @@ class QueuedTap:
 class McapLog(QueuedTap):
     """A self-describing, crash-tolerant, rotating MCAP log fed from any thread without blocking.
 
-    ``flush_interval`` bounds the data a SIGKILL can lose (seconds); ``queue_size`` bounds memory and
+    ``flush_interval`` (plus what waits in the queue) bounds the data a SIGKILL can lose (seconds); ``queue_size`` bounds memory and
     decides when messages are dropped; ``max_bytes`` / ``max_duration`` (seconds) rotate files;
     ``fsync`` also forces each flushed chunk to the disk (survives power loss; costs a disk sync per
     flush).
