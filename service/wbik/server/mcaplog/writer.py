@@ -61,14 +61,13 @@ class PolledQueue:
 
     ``queue.Queue`` signals a condition variable on every put: one futex wake-up and a thread
     switch per logged message, which on a 2-core machine is paid by the request path. Here a put is
-    a deque append under an uncontended lock, and the consumer looks again every ``poll_s`` while
+    a deque append under an uncontended lock, and the consumer looks again every ``POLL_S`` while
     idle (it drains bursts without sleeping). Same interface as the parts of ``queue.Queue`` the
     writer uses: put_nowait / put / get(timeout) / task_done / join.
     """
 
-    def __init__(self, maxsize: int, poll_s: float = POLL_S):
+    def __init__(self, maxsize: int):
         self.maxsize = maxsize
-        self.poll_s = poll_s
         self._items: collections.deque = collections.deque()
         self._lock = threading.Lock()
         self._unfinished = 0
@@ -91,10 +90,10 @@ class PolledQueue:
             try:
                 return self._items.popleft()
             except IndexError:
-                left = self.poll_s if deadline is None else deadline - time.monotonic()
+                left = POLL_S if deadline is None else deadline - time.monotonic()
                 if left <= 0:
                     raise queue.Empty from None
-                time.sleep(min(self.poll_s, left))
+                time.sleep(min(POLL_S, left))
 
     def task_done(self) -> None:
         with self._lock:
