@@ -194,58 +194,46 @@ def walking_rows(args) -> list[dict]:
         if push is not None:
             ok = r["fell"] is None and r["offset_after"] <= BACK_ON_PLAN
             rows.append({"section": "physics",
-                         "metric": f"{label}: |robot − plan| before / peak / {PUSH_RECOVERY:g} s after (m)",
+                         "metric": f"{label}: |robot − plan| from {PUSH_RECOVERY:g} s after the push",
                          "value": r.get("offset_after", float("nan")), "unit": "m",
-                         "anchor": {"name": "before; peak",
-                                    "value": f"{r['offset_before']:.3f}; {r['offset_peak']:.3f}"},
-                         "target": f"no fall, ≤ {BACK_ON_PLAN * 100:g} cm from the plan from {PUSH_RECOVERY:g} s after",
-                         "passed": bool(ok)})
+                         "anchor": {"name": "before the push", "value": r["offset_before"]},
+                         "target": f"no fall, <= {BACK_ON_PLAN:g} m", "passed": bool(ok)})
+            rows.append({"section": "physics", "metric": f"{label}: largest |robot − plan| after the push",
+                         "value": r["offset_peak"], "unit": "m"})
             continue
+        cmd = r["commanded"]
+        k = int(np.argmax(np.abs(cmd)))
         if not closed:
-            detail = "fell" if r["fell"] else f"achieved {np.round(r['achieved'], 3).tolist()}"
             rows.append({"section": "physics",
-                         "metric": f"{label}, open loop (positions only, servos kp 100): achieved / commanded",
-                         "value": (_error(r) + 1.0) if not r["fell"] else 0.0, "unit": "x",
-                         "anchor": {"name": detail, "value": r["commanded"]}})
+                         "metric": f"{label}, open loop (positions only, servos kp 100): achieved speed",
+                         "value": r["achieved"][k] if not r["fell"] else float("nan"), "unit": "m/s",
+                         "anchor": {"name": "commanded", "value": cmd[k]}})
             continue
         traces.append((label, r))
         if r["fell"] is not None:
-            rows.append({"section": "physics", "metric": f"{label}: velocity error",
-                         "value": float("nan"), "unit": "%", "target": f"within {tol:.0%}, no fall",
-                         "passed": False, "anchor": {"name": "fell at (s)", "value": r["fell"]}})
+            rows.append({"section": "physics", "metric": f"{label}: velocity error (fell at {r['fell']:.2f} s)",
+                         "value": float("nan"), "unit": "%", "target": f"within {tol:.0%}, no fall", "passed": False})
             continue
         err = _error(r)
         ok = abs(err) <= tol
-        cmd = r["commanded"]
-        if cmd[2] and not (cmd[0] or cmd[1]):
-            extra = {"name": "achieved (vx, vy, wz)", "value": np.round(r["achieved"], 3).tolist()}
-        else:
-            drift = r["drift_per_5m"]
-            extra = {"name": "achieved (vx, vy, wz); drift per 5 m (m)",
-                     "value": f"{np.round(r['achieved'], 3).tolist()}; {drift:.3f}"}
-            if model == "own" and spec[2] == "flat":
-                # yaw rate of a straight walk
-                ok = ok and drift <= DRIFT_PER_5M and abs(r["achieved"][2]) <= 0.1 * max(abs(cmd[0]), abs(cmd[1]))
-        rows.append(
-            {
-                "section": "physics",
-                "metric": f"{label}: velocity error (last 5 s)",
-                "value": 100 * err,
-                "unit": "%",
-                "anchor": extra,
-                "target": f"within {tol:.0%}"
-                + (
-                    f", drift ≤ {DRIFT_PER_5M * 100:g} cm / 5 m"
-                    if model == "own" and spec[2] == "flat" and not cmd[2]
-                    else ""
-                )
-                + ", no fall",
-                "passed": bool(ok),
-            }
-        )
-        rows.append({"section": "physics", "metric": f"{label}: estimator velocity error rms / position drift",
-                     "value": r["estimate_velocity_rms"], "unit": "m/s",
-                     "anchor": {"name": "drift (m)", "value": r["estimate_drift"]}})
+        straight = bool(cmd[0] or cmd[1]) and not cmd[2]
+        judged_drift = straight and model == "own" and spec[2] == "flat"
+        if judged_drift:
+            yaw_ok = abs(r["achieved"][2]) <= 0.1 * max(abs(cmd[0]), abs(cmd[1]))  # rad/s against m/s: "little turning"
+            ok = ok and r["drift_per_5m"] <= DRIFT_PER_5M and yaw_ok
+        extra = f", drift <= {DRIFT_PER_5M:g} m / 5 m, |wz| small" if judged_drift else ""
+        target = f"within {tol:.0%}{extra}, no fall"
+        rows.append({"section": "physics", "metric": f"{label}: velocity error (last 5 s)",
+                     "value": 100 * err, "unit": "%",
+                     "anchor": {"name": "achieved", "value": r["achieved"][k]}, "target": target, "passed": bool(ok)})
+        if straight:
+            rows.append({"section": "physics", "metric": f"{label}: sideways drift per 5 m travelled",
+                         "value": r["drift_per_5m"], "unit": "m"})
+            rows.append({"section": "physics", "metric": f"{label}: yaw rate (last 5 s)",
+                         "value": r["achieved"][2], "unit": "rad/s"})
+        rows.append({"section": "physics", "metric": f"{label}: estimator velocity error rms",
+                     "value": r["estimate_velocity_rms"],
+                     "unit": "m/s", "anchor": {"name": "position drift (m)", "value": r["estimate_drift"]}})
     cpu = sum(r["cpu_s"] for r in results)
     sim_s = sum(r["sim_s"] for r in results)
     rows.append({"section": "physics",
