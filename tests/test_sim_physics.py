@@ -79,7 +79,7 @@ def test_motor_torque_is_the_clipped_pd_law(go1):
     dq_des = rng.uniform(-1, 1, n)
     kp, kd, tau = rng.uniform(10, 200, n), rng.uniform(0.5, 5, n), rng.uniform(-3, 3, n)
     sim.command(MotorCommand(q_des, dq_des, kp, kd, tau))
-    sim.step(0.0005)  # one physics step: the torques of the step are those of its starting state
+    sim.step(sim.h)  # one physics step: the torques of the step are those of its starting state
     sim2 = Simulation.for_robot("go1")
     q, dq = sim2.measure().joint_positions, sim2.measure().joint_velocities
     effort = go1.model.effortLimit[go1.idx_v]
@@ -168,7 +168,7 @@ def test_imu_reads_specific_force_and_gyro_in_base_axes():
 def test_joints_map_by_name(go1):
     sim = Simulation.for_robot("go1")
     q0 = sim.model.q_stand.copy()
-    q0[2] += 0.5  # in the air: nothing resists the legs
+    q0[2] += 1.0  # in the air for ~0.45 s (the feet start 0.77 m up): nothing resists the legs
     sim.reset(q0)
     k = go1.joint_names.index("RR_calf_joint")
     target = q0[7:].copy()
@@ -230,10 +230,11 @@ def test_steps_are_whole_physics_steps_and_do_not_drift():
     sim = Simulation.for_robot("go1")
     for _ in range(1000):
         sim.step(0.002)
-    assert sim.time == pytest.approx(2.0, abs=1e-12) and sim._steps == 4000
+    n = round(2.0 / sim.h)
+    assert sim.time == pytest.approx(2.0, abs=1e-12) and sim._steps == n
     for _ in range(3):
         sim.step(0.0013)
-    assert sim._steps == 4000 + round(3 * 0.0013 / 0.0005)
+    assert sim._steps == n + round(3 * 0.0013 / sim.h)
 
 
 def test_noise_is_off_by_default_and_has_the_set_spread():

@@ -135,6 +135,18 @@ def test_stream_options_are_validated():
             bad.validate()
 
 
+def test_the_swing_apex_default_is_one_number():
+    """wbik serve's --apex, the stream's options and the controller's options start from the same apex."""
+    import argparse
+
+    from wbik.core.walking import WalkingOptions
+    from wbik.server.cli.serve import stream_args
+
+    p = argparse.ArgumentParser()
+    stream_args(p)
+    assert p.parse_args([]).apex == StreamOptions().apex_height == WalkingOptions().apex_height
+
+
 def test_a_biped_stands_balances_and_refuses_to_walk(router, tmp_path):
     """Talos (two feet) streams: it stands on both feet and follows a posture command; a velocity
     command is refused with the controller's own reason, counted, and logged on cmd/base/rejected."""

@@ -67,7 +67,8 @@ def run(args) -> list[dict]:
     anchor = {"name": "Menagerie Go1 (servos, soft feet)", "value": anchor_speed}
     args.progress(f"Go1 standing, {seconds:g} s simulated")
     cpu, wall = speed(Simulation.for_robot("go1"), seconds)
-    rows.append({"section": "physics", "metric": "sim speed, Go1, lockstep (standing, 2 kHz physics, CPU time)",
+    khz = 1e-3 / PhysicsParams().timestep
+    rows.append({"section": "physics", "metric": f"sim speed, Go1, lockstep (standing, {khz:g} kHz physics, CPU time)",
                  "value": cpu, "unit": "x",
                  "anchor": anchor, "target": f">= {TARGET:g} x", "passed": bool(cpu >= TARGET)})
     rows.append({"section": "physics", "metric": "sim speed, Go1, lockstep (standing, wall clock)",

@@ -9,7 +9,7 @@ What it changes in the file:
 
 * removes the ``<mesh>`` assets and the geoms of class ``visual`` (the meshes are not shipped;
   collision uses the model's primitive geoms, so the dynamics are unchanged);
-* sets the timestep to the simulator's (0.5 ms) and the integrator to ``implicitfast``; keeps the
+* sets the timestep to the simulator's (1 ms) and the integrator to ``implicitfast``; keeps the
   model's own friction cone (elliptic) and ``impratio`` (100), which belong to its contact model;
 * adds a gyro and an accelerometer on its ``imu`` site (at the trunk origin, in trunk axes), a
   touch sensor per foot (on a site 5 mm larger than the foot sphere) and the ground of the terrain;

@@ -3,7 +3,8 @@
 Every number here is a choice the URDF does not make; each is stated with its reason.
 
 Integration
-    ``timestep`` 0.5 ms (2 kHz physics, the rate legged robots' motor drivers close their loops at),
+    ``timestep`` 1 ms (1 kHz physics: the rate of a Go1's low-level motor interface, twice that of the
+    Menagerie models' own 2 ms; at 0.5 ms the walking targets hold as well and the physics costs twice as much),
     ``implicitfast`` integration (the joint damping and the motors' velocity gain kd are integrated
     implicitly, so a stiff PD stays stable), pyramidal friction cones and MuJoCo's Newton solver.
 
@@ -65,7 +66,7 @@ class JointParams:
 
 @dataclass(frozen=True)
 class PhysicsParams:
-    timestep: float = 0.0005            # s (2 kHz)
+    timestep: float = 0.001             # s (1 kHz)
     integrator: str = "implicitfast"
     cone: str = "pyramidal"
     joints: JointParams = field(default_factory=JointParams)

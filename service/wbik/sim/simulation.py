@@ -5,7 +5,7 @@
     sim = Simulation.for_robot("go1", terrain="bumps")
     sim.reset()                                   # standing on the terrain, motors holding the pose
     sim.command(MotorCommand(q, dq, kp, kd, tau)) # per joint, robot.joint_names order
-    sim.step(0.002)                               # physics advances 2 ms (4 steps of 0.5 ms)
+    sim.step(0.002)                               # physics advances 2 ms (2 steps of 1 ms)
     m = sim.measure()                             # wbik.core.measurement.Measurement
     t = sim.truth()                               # ground truth: base pose and twist, contacts, feet
 
@@ -206,14 +206,20 @@ class Simulation:
         servos' ctrl range); their stiffness and damping are the model's.
         """
         n = self.n_joints
-        arrays = [np.asarray(a, dtype=float) for a in (cmd.q, cmd.dq, cmd.kp, cmd.kd, cmd.tau)]
-        for name, a in zip(("q", "dq", "kp", "kd", "tau"), arrays):
-            if a.shape != (n,):
-                raise ValueError(f"motor command {name} has shape {a.shape}, expected ({n},)")
-            if not np.all(np.isfinite(a)):
-                raise ValueError(f"motor command {name} is not finite")
-        q, dq, kp, kd, tau = arrays
-        if (kp < 0).any() or (kd < 0).any():
+        try:
+            block = np.array((cmd.q, cmd.dq, cmd.kp, cmd.kd, cmd.tau), dtype=float)   # one copy, one check
+        except ValueError:
+            block = None
+        if block is None or block.shape != (5, n):
+            name, shape = next((name, np.shape(a)) for name, a in zip(("q", "dq", "kp", "kd", "tau"),
+                                                                        (cmd.q, cmd.dq, cmd.kp, cmd.kd, cmd.tau))
+                               if np.shape(a) != (n,))
+            raise ValueError(f"motor command {name} has shape {shape}, expected ({n},)")
+        if not np.isfinite(block).all():
+            bad = [name for name, row in zip(("q", "dq", "kp", "kd", "tau"), block) if not np.isfinite(row).all()]
+            raise ValueError(f"motor command {bad[0]} is not finite")
+        q, dq, kp, kd, tau = block
+        if kp.min() < 0 or kd.min() < 0:
             raise ValueError("motor gains kp, kd must be ≥ 0")
         m, d, act = self.mj_model, self.mj_data, self._act
         if self.model.motors == "servo":

@@ -46,7 +46,7 @@ from .tracking import StepInfo, TrackingIK, TrackingOptions
 class WalkingOptions:
     gait: str = "trot"                 # the walking gait used when a command moves the base
     stride_duration: float | None = None  # None: the gait's own
-    apex_height: float = 0.06          # swing clearance above the higher end / the ground on the way (m)
+    apex_height: float = 0.08          # swing clearance above the higher end / the ground on the way (m)
     auto_stand: bool = True            # switch to standing after a stride at zero command
     terrain_tau: float = 0.15          # low-pass time constant of the terrain estimate (s)
     follow_terrain_attitude: bool = True
