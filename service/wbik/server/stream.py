@@ -89,7 +89,8 @@ class StreamOptions:
     cmd_timeout: float = 0.5    # seconds without a command before decelerating and standing
     gait: str = "trot"          # walking gait used when a command moves the base
     terrain: str = "flat"       # see wbik.core.walking.terrain_from_spec
-    apex_height: float = WalkingOptions.apex_height   # swing clearance (m) above the higher end of a step / the ground on the way
+    # swing clearance (m) above the higher end of a step / the ground on the way
+    apex_height: float = WalkingOptions.apex_height
     stride_duration: float | None = None  # seconds per stride; None: the gait's own (trot 0.5, walk 0.8, ...)
     idle_rate: float = 5.0      # ticks per second while idle (no subscriber, no command, at rest); 0: never idle
     measurement_timeout: float = 0.05  # s: an older measurement is stale (the loop runs open until a fresh one)
