@@ -35,9 +35,9 @@ log = logging.getLogger("wbik.service")
 @dataclass
 class ServiceStats:
     requests: int = 0
-    replies: int = 0
-    errors: int = 0
-    reply_failures: int = 0   # answers that could not be sent (query.reply raised)
+    replies: int = 0          # solved requests (counted before the answer is sent)
+    errors: int = 0           # refused requests (counted before the error is sent)
+    reply_failures: int = 0   # answers of either kind that could not be sent (query.reply raised)
 
 
 def _stamp_ns(req: solve_pb2.SolveRequest | None) -> int | None:
@@ -183,13 +183,16 @@ class IKService:
                 payload = query.payload.to_bytes() if query.payload is not None else b""
                 self.stats.requests += 1
                 ok, out = self.handle(payload, recv_ns, taps)
+                # Counted before the answer leaves, so a client holding its answer finds it counted.
+                if ok:
+                    self.stats.replies += 1
+                else:
+                    self.stats.errors += 1
                 try:
                     if ok:
                         query.reply(self.key_solve, out)
-                        self.stats.replies += 1
                     else:
                         query.reply_err(out)
-                        self.stats.errors += 1
                 except Exception:  # this request's answer is lost; the next one may go through
                     self.stats.reply_failures += 1
                     self._warn(f"could not send the answer to a request on {self.key_solve} "
