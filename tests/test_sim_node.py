@@ -44,6 +44,16 @@ def _wait_alive(session, ns: str) -> bool:
     return wait_until(seen, DEADLINE, 0.05)
 
 
+def _publisher_to_sim(session, got: Collector):
+    """A publisher of setpoints that the simulator hears from the first one on: a publisher drops
+    what it puts until Zenoh has told it of a matching subscriber (and the measurements' first one
+    can be lost the same way; the idle simulator sends it again every second), so wait for both."""
+    pub = session.declare_publisher(keyexprs.joints("go1"))
+    assert wait_until(lambda: pub.matching_status.matching, DEADLINE, 0.01)
+    assert wait_until(lambda: any(m.sequence == 1 for m in got.snapshot()), DEADLINE, 0.01)
+    return pub
+
+
 def _lockstep_run(router: str, ticks: int) -> list[measurement_pb2.RobotMeasurement]:
     sim_session = zenoh.open(ZenohOptions(mode="peer", connect=[router]).to_config())
     test = zenoh.open(client_config([router]))
@@ -51,7 +61,7 @@ def _lockstep_run(router: str, ticks: int) -> list[measurement_pb2.RobotMeasurem
         got = Collector(test, keyexprs.measured("go1"), measurement_pb2.RobotMeasurement)
         with SimNode(Simulation.for_robot("go1"), sim_session, "go1", lockstep=True):
             assert _wait_alive(test, "go1")
-            pub = test.declare_publisher(keyexprs.joints("go1"))
+            pub = _publisher_to_sim(test, got)
             kp = [150.0] * ROBOT.n_joints
             for k in range(1, ticks + 1):
                 pub.put(_setpoints(k, kp=kp, kd=[3.0] * ROBOT.n_joints, torques=[0.0] * ROBOT.n_joints))
@@ -93,7 +103,7 @@ def test_unusable_setpoints_are_counted_and_the_loop_goes_on(router):
         got = Collector(test, keyexprs.measured("go1"), measurement_pb2.RobotMeasurement)
         with SimNode(Simulation.for_robot("go1"), sim_session, "go1", lockstep=True) as node:
             assert _wait_alive(test, "go1")
-            pub = test.declare_publisher(keyexprs.joints("go1"))
+            pub = _publisher_to_sim(test, got)
             pub.put(b"\xff\x00garbage")
             bad = stream_pb2.JointSetpoints(tick=1, joint_names=["nope"] + ROBOT.joint_names[1:],
                                             positions=[0.0] * ROBOT.n_joints)
@@ -151,7 +161,7 @@ def test_wbik_sim_command_in_lockstep_until_its_duration(router):
     try:
         got = Collector(test, keyexprs.measured("go1"), measurement_pb2.RobotMeasurement)
         assert _wait_alive(test, "go1")
-        pub = test.declare_publisher(keyexprs.joints("go1"))
+        pub = _publisher_to_sim(test, got)
         for k in range(1, 51):
             pub.put(_setpoints(k))
         out, _ = proc.communicate(timeout=DEADLINE * 2)
@@ -198,7 +208,7 @@ def test_lockstep_advances_by_each_setpoints_dt(router):
         got = Collector(test, keyexprs.measured("go1"), measurement_pb2.RobotMeasurement)
         with SimNode(Simulation.for_robot("go1"), sim_session, "go1", lockstep=True):
             assert _wait_alive(test, "go1")
-            pub = test.declare_publisher(keyexprs.joints("go1"))
+            pub = _publisher_to_sim(test, got)
             pub.put(_setpoints(1, dt=0.002))
             pub.put(_setpoints(2, dt=0.006))   # two ticks were missed before this one: 6 ms
             pub.put(_setpoints(5))             # no dt: the gap of 3 ticks at the 500 Hz period
