@@ -47,8 +47,9 @@ def _wait_alive(session, ns: str) -> bool:
 def _publisher_to_sim(session, got: Collector):
     """A publisher of setpoints that the simulator hears from the first one on: a publisher drops
     what it puts until Zenoh has told it of a matching subscriber (and the measurements' first one
-    can be lost the same way; the idle simulator sends it again every second), so wait for both."""
-    pub = session.declare_publisher(keyexprs.joints("go1"))
+    can be lost the same way; the idle simulator sends it again every second), so wait for both;
+    and a burst must block, not drop, when a link's queue is full (Zenoh's default drops)."""
+    pub = session.declare_publisher(keyexprs.joints("go1"), congestion_control=zenoh.CongestionControl.BLOCK)
     assert wait_until(lambda: pub.matching_status.matching, DEADLINE, 0.01)
     assert wait_until(lambda: any(m.sequence == 1 for m in got.snapshot()), DEADLINE, 0.01)
     return pub

@@ -13,7 +13,10 @@ holds the liveliness token ``wbik/<ns>/sim/alive`` while it runs. Two modes:
   of the tick count, or a gap above 100 ticks), then one measurement is published. The output is a
   function of the setpoints alone. A first measurement (time 0) is published at start and the
   latest one again after each second without setpoints, so a controller that starts later finds
-  one (with the same ``sequence``, which a controller that has it ignores).
+  one (with the same ``sequence``, which a controller that has it ignores). Its measurements are
+  published with Zenoh's blocking congestion control, so a burst of setpoints gets every answer
+  (real time drops what a congested link cannot carry: the next period brings a newer one). A
+  lockstep sender should publish its setpoints the same way.
 
 A setpoint that cannot be used (undecodable, unknown or missing joints, lengths that do not match,
 non-finite values, negative gains) is dropped, counted in ``rejected`` and logged; the loop goes on.
@@ -137,7 +140,8 @@ class SimNode:
         p = sim.model.params
         self._default_gains = (p.default_kp, p.default_kd)
         self.key_joints, self.key_measured = keyexprs.joints(self.namespace), keyexprs.measured(self.namespace)
-        self._pub = session.declare_publisher(self.key_measured)
+        congestion = zenoh.CongestionControl.BLOCK if lockstep else zenoh.CongestionControl.DROP
+        self._pub = session.declare_publisher(self.key_measured, congestion_control=congestion)
         self._sub = session.declare_subscriber(self.key_joints, self._on_joints)
         self._token = session.liveliness().declare_token(keyexprs.sim_alive(self.namespace))
         self._thread = threading.Thread(target=self._run, name=f"wbik-sim-{self.namespace}", daemon=True)
