@@ -5,6 +5,7 @@ gains, and the simulated robot walks; bad measurements are counted and the loop 
 
 from __future__ import annotations
 
+import logging
 import time
 
 import numpy as np
@@ -15,6 +16,9 @@ from mcap.reader import make_reader
 from conftest import free_port
 from helpers import Collector, wait_until
 from test_faults_process import start_serve, stop
+from wbik.core import load_robot
+from wbik.server.measurement_codec import encode_measurement
+from wbik.server.stream import StreamOptions, StreamService
 from wbik.server.zenoh_config import ZenohOptions
 from wbik.sim import Simulation
 from wbik.sim.node import SimNode
@@ -79,3 +83,51 @@ def test_closed_loop_over_zenoh(tmp_path):
     with open(log, "rb") as f:
         topics = {ch.topic for _, ch, _ in make_reader(f).iter_messages()}
     assert "/wbik/go1/measured" in topics and "/wbik/go1/measured/rejected" in topics
+
+
+def test_a_short_measurement_gap_keeps_the_estimate_and_a_long_one_restarts_it(router, caplog):
+    """Measurements that stop for less than ``estimate_hold`` and come back continue the estimate
+    (the robot did not jump to where the plan is); after a longer gap the estimate starts again at
+    the plan. Either way the loop is open while nothing fresh comes."""
+    caplog.set_level(logging.INFO, logger="wbik.stream")
+    serve = zenoh.open(ZenohOptions(mode="peer", connect=[router]).to_config())
+    watch = zenoh.open(ZenohOptions(mode="client", connect=[router]).to_config())
+    robot = load_robot("go1")
+    sim = Simulation.for_robot("go1")
+    sim.hold(sim.model.q_stand[7:].copy(), kp=100.0, kd=3.0)
+    stream = StreamService(serve, robot, options=StreamOptions(rate=200.0, idle_rate=0, estimate_hold=0.5))
+    seq = 0
+
+    def send(seconds: float) -> None:  # the standing robot's measurements at about 200 Hz
+        nonlocal seq
+        t_end = time.monotonic() + seconds
+        while time.monotonic() < t_end:
+            seq += 1
+            sim.step(0.005)
+            pub.put(encode_measurement(sim.measure(), sim.model.joint_names, sim.model.feet, seq).SerializeToString())
+            time.sleep(0.005)
+
+    def mode_after(t: float) -> int:
+        m = states.wait(lambda m: m.stamp.ToNanoseconds() > t * 1e9, 10.0)
+        assert m is not None
+        return m.mode
+
+    try:
+        states = Collector(watch, keyexprs.state("go1"), stream_pb2.RobotState)
+        pub = watch.declare_publisher(keyexprs.measured("go1"), congestion_control=zenoh.CongestionControl.BLOCK)
+        assert wait_until(lambda: pub.matching_status.matching, 30.0, 0.01)
+        send(0.5)
+        assert states.wait(lambda m: m.mode == stream_pb2.LOOP_MODE_CLOSED, 10.0) is not None
+        assert caplog.text.count("closed loop on wbik/go1/measured") == 1
+        for gap, restarted in ((0.2, False), (1.2, True)):
+            t_stop = time.time()
+            time.sleep(gap)
+            assert mode_after(t_stop + 0.15) == stream_pb2.LOOP_MODE_OPEN  # nothing fresh: open loop
+            send(0.3)
+            assert states.wait(lambda m: m.mode == stream_pb2.LOOP_MODE_CLOSED, 10.0) is not None
+            assert caplog.text.count("closed loop on wbik/go1/measured") == (2 if restarted else 1), caplog.text
+            assert caplog.text.count("closed loop, the estimate goes on") == 1, caplog.text
+    finally:
+        stream.close()
+        watch.close()
+        serve.close()

@@ -43,6 +43,8 @@ tick is handed to ``controller.tick`` (``RobotState.mode`` CLOSED, with the base
 without one the loop runs open as it always did (mode OPEN). Undecodable, non-finite, partial,
 out-of-order or attitude-less measurements are counted in ``RobotState.measurement`` and logged
 on ``/wbik/<ns>/measured/rejected``; stale ones are counted per tick. Neither stops the loop.
+Measurements back within ``estimate_hold`` of going stale continue the estimate; after a longer
+gap, as the first time, it starts where the plan is.
 
 Adding an input is one :class:`Input` in ``_inputs`` with its
 ``accept`` function (decode, validate, store; raise :class:`CommandError` to refuse), and what the
@@ -94,6 +96,9 @@ class StreamOptions:
     stride_duration: float | None = None  # seconds per stride; None: the gait's own (trot 0.5, walk 0.8, ...)
     idle_rate: float = 5.0      # ticks per second while idle (no subscriber, no command, at rest); 0: never idle
     measurement_timeout: float = 0.05  # s: an older measurement is stale (the loop runs open until a fresh one)
+    # s: measurements back within this of going stale continue the estimate; after a longer gap
+    # (or the first time) the estimate starts again where the plan is
+    estimate_hold: float = 0.5
 
     def validate(self) -> None:
         if not (math.isfinite(self.rate) and 1.0 <= self.rate <= 5000.0):
@@ -107,6 +112,8 @@ class StreamOptions:
             raise ValueError(f"idle rate must be 0 (never idle) or in [0.1, rate] Hz, got {self.idle_rate!r}")
         if not (math.isfinite(self.measurement_timeout) and self.measurement_timeout > 0):
             raise ValueError(f"measurement timeout must be positive, got {self.measurement_timeout!r}")
+        if not (math.isfinite(self.estimate_hold) and self.estimate_hold >= 0):
+            raise ValueError(f"estimate hold must be >= 0 s, got {self.estimate_hold!r}")
 
 
 class CommandError(ValueError):
@@ -244,6 +251,7 @@ class StreamService:
         self.measurement_stale = 0
         self.measurement_error = ""
         self._closed_loop = False
+        self._open_since: float | None = None  # when measurements last went stale (None: never closed yet)
         self._lock = threading.Lock()
         self._base: tuple[float, int, BaseCommand] | None = None   # (monotonic receive time, sequence, command)
         self._feet: tuple[float, dict[str, np.ndarray]] | None = None
@@ -405,17 +413,25 @@ class StreamService:
         return TickInputs(base[2], base[1], False, measurement)
 
     def _fresh_measurement(self, now: float) -> Measurement | None:
-        """The latest measurement if it is fresh; entering closed loop after open restarts the estimate."""
+        """The latest measurement if it is fresh. Entering closed loop for the first time, or after
+        more than ``estimate_hold`` of open loop, restarts the estimate where the plan is; after a
+        shorter gap the estimate goes on from where it was (the robot did not jump to the plan)."""
         with self._lock:
             meas = self._measured
         fresh = meas is not None and now - meas[0] <= self.options.measurement_timeout
         if meas is not None and not fresh:
             self.measurement_stale += 1
         if fresh and not self._closed_loop:
-            b = self.controller.base.state
-            self.controller.feedback.reset(initial_xy=(b.x, b.y))  # the estimate starts where the plan is
-            log.info("walking loop of %s: closed loop on %s", self.namespace, self.key_measured)
+            gap = None if self._open_since is None else now - self._open_since
+            if gap is None or gap > self.options.estimate_hold:
+                b = self.controller.base.state
+                self.controller.feedback.reset(initial_xy=(b.x, b.y))  # the estimate starts where the plan is
+                log.info("walking loop of %s: closed loop on %s", self.namespace, self.key_measured)
+            else:
+                log.info("walking loop of %s: measurements back after %.0f ms: closed loop, the estimate goes on",
+                         self.namespace, gap * 1e3)
         elif not fresh and self._closed_loop:
+            self._open_since = now
             log.warning("walking loop of %s: measurements stopped (none within %g s): open loop",
                         self.namespace, self.options.measurement_timeout)
         self._closed_loop = fresh
