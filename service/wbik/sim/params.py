@@ -4,7 +4,8 @@ Every number here is a choice the URDF does not make; each is stated with its re
 
 Integration
     ``timestep`` 1 ms (1 kHz physics: the rate of a Go1's low-level motor interface, twice that of the
-    Menagerie models' own 2 ms; at 0.5 ms the walking targets hold as well and the physics costs twice as much),
+    Menagerie models' own 2 ms; at 0.5 ms the physics costs twice as much and the sideways trot drifted
+    more: docs/walking-in-physics.md),
     ``implicitfast`` integration (the joint damping and the motors' velocity gain kd are integrated
     implicitly, so a stiff PD stays stable), pyramidal friction cones and MuJoCo's Newton solver.
 

@@ -211,10 +211,12 @@ class Simulation:
         except ValueError:
             block = None
         if block is None or block.shape != (5, n):
-            name, shape = next((name, np.shape(a)) for name, a in zip(("q", "dq", "kp", "kd", "tau"),
-                                                                        (cmd.q, cmd.dq, cmd.kp, cmd.kd, cmd.tau))
-                               if np.shape(a) != (n,))
-            raise ValueError(f"motor command {name} has shape {shape}, expected ({n},)")
+            wrong = [(name, np.shape(a)) for name, a in zip(("q", "dq", "kp", "kd", "tau"),
+                                                            (cmd.q, cmd.dq, cmd.kp, cmd.kd, cmd.tau))
+                     if np.shape(a) != (n,)]
+            if not wrong:  # the shapes are right but a value is not a number
+                raise ValueError("motor command holds values that are not numbers")
+            raise ValueError(f"motor command {wrong[0][0]} has shape {wrong[0][1]}, expected ({n},)")
         if not np.isfinite(block).all():
             bad = [name for name, row in zip(("q", "dq", "kp", "kd", "tau"), block) if not np.isfinite(row).all()]
             raise ValueError(f"motor command {bad[0]} is not finite")
