@@ -92,14 +92,21 @@ def test_closed_loop_over_zenoh(tmp_path):
 def test_a_short_measurement_gap_keeps_the_estimate_and_a_long_one_restarts_it(router, caplog):
     """Measurements that stop for less than ``estimate_hold`` and come back continue the estimate
     (the robot did not jump to where the plan is); after a longer gap the estimate starts again at
-    the plan. Either way the loop is open while nothing fresh comes."""
+    the plan. Either way the loop is open while nothing fresh comes.
+
+    The sender is a real-time thread of this process: a hiccup of the machine can make the loop go
+    open and closed again in between, which the stream rightly logs as a short gap. So the timeout
+    is 50 sends long, and what is asserted is that the short gap restarted nothing and the long gap
+    restarted the estimate exactly once, however many short gaps the machine adds."""
     caplog.set_level(logging.INFO, logger="wbik.stream")
     serve = zenoh.open(ZenohOptions(mode="peer", connect=[router]).to_config())
     watch = zenoh.open(ZenohOptions(mode="client", connect=[router]).to_config())
     robot = load_robot("go1")
     sim = Simulation.for_robot("go1")
     sim.hold(sim.model.q_stand[7:].copy(), kp=100.0, kd=3.0)
-    stream = StreamService(serve, robot, options=StreamOptions(rate=200.0, idle_rate=0, estimate_hold=0.5))
+    timeout, hold = 0.25, 1.5
+    stream = StreamService(serve, robot, options=StreamOptions(rate=200.0, idle_rate=0, measurement_timeout=timeout,
+                                                               estimate_hold=hold))
     seq = 0
 
     def send(seconds: float) -> None:  # the standing robot's measurements at about 200 Hz
@@ -116,21 +123,30 @@ def test_a_short_measurement_gap_keeps_the_estimate_and_a_long_one_restarts_it(r
         assert m is not None
         return m.mode
 
+    def restarts() -> int:
+        return caplog.text.count("closed loop on wbik/go1/measured")
+
+    def continued() -> int:
+        return caplog.text.count("closed loop, the estimate goes on")
+
     try:
         states = Collector(watch, keyexprs.state("go1"), stream_pb2.RobotState)
         pub = watch.declare_publisher(keyexprs.measured("go1"), congestion_control=zenoh.CongestionControl.BLOCK)
         assert wait_until(lambda: pub.matching_status.matching, 30.0, 0.01)
         send(0.5)
         assert states.wait(lambda m: m.mode == stream_pb2.LOOP_MODE_CLOSED, 10.0) is not None
-        assert caplog.text.count("closed loop on wbik/go1/measured") == 1
-        for gap, restarted in ((0.2, False), (1.2, True)):
+        assert restarts() == 1
+        # stale after `timeout`, back after `gap`: open for gap - timeout, against the hold of 1.5 s
+        for gap, restarted in ((0.6, False), (2.5, True)):
+            before_restarts, before_continued = restarts(), continued()
             t_stop = time.time()
             time.sleep(gap)
-            assert mode_after(t_stop + 0.15) == stream_pb2.LOOP_MODE_OPEN  # nothing fresh: open loop
+            assert mode_after(t_stop + timeout + 0.1) == stream_pb2.LOOP_MODE_OPEN  # nothing fresh: open loop
             send(0.3)
             assert states.wait(lambda m: m.mode == stream_pb2.LOOP_MODE_CLOSED, 10.0) is not None
-            assert caplog.text.count("closed loop on wbik/go1/measured") == (2 if restarted else 1), caplog.text
-            assert caplog.text.count("closed loop, the estimate goes on") == 1, caplog.text
+            assert restarts() == before_restarts + (1 if restarted else 0), caplog.text
+            if not restarted:
+                assert continued() > before_continued, caplog.text
     finally:
         stream.close()
         watch.close()
