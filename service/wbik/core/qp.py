@@ -55,7 +55,7 @@ class QP:
 
     def scale(self) -> float:
         """The problem's scale: 1 + ‖c‖∞ (residuals below are relative to it)."""
-        return 1.0 + float(np.max(np.abs(self.c), initial=0.0))
+        return 1.0 + float(np.maximum.reduce(np.abs(self.c), initial=0.0))
 
 
 def active_set(qp: QP, x: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

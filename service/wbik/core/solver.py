@@ -17,6 +17,7 @@ the textbook methods of :mod:`wbik.core.methods` over the same rows.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -192,7 +193,7 @@ class IKSolver:
         calls = self.solver_calls
         try:
             dq = self.direction(q)
-            if not np.isfinite(np.add.reduce(dq)):  # a NaN or an infinity anywhere
+            if not math.isfinite(np.add.reduce(dq)):  # a NaN or an infinity anywhere
                 raise QPError("the step is not finite")
         except QPError as exc:
             return StepResult(np.zeros(self.robot.nv), np.array(q, dtype=float),

@@ -9,6 +9,8 @@ box, which moves it by at most that tolerance.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..qp import QP, QPError
@@ -57,16 +59,17 @@ class DaqpBackend(Backend):
         extra = {} if start is None else {"primal_start": np.ascontiguousarray(start, dtype=float)}
         try:
             x, _, flag, _ = daqp.solve(np.ascontiguousarray(qp.P), qp.c, A, bu, bl, sense,
-                                       primal_tol=1e-12 * (1.0 + float(np.abs(qp.c).max(initial=0.0))),
-                                       iter_limit=self.max_iterations, **extra)
+                                       primal_tol=1e-12 * qp.scale(), iter_limit=self.max_iterations, **extra)
         except (ValueError, RuntimeError) as exc:
             raise QPError(f"daqp failed: {exc}") from exc
         if flag <= 0:
             raise QPError(f"daqp: exit flag {flag} ({_FLAGS.get(flag, 'see daqp docs')})")
-        x = np.asarray(x, dtype=float)
-        if not np.isfinite(x).all():
+        if not math.isfinite(np.add.reduce(x)):  # a NaN or an infinity anywhere
             raise QPError("daqp returned a non-finite step")
-        return np.clip(x, qp.lb, qp.ub, out=x)
+        step: np.ndarray = x
+        np.maximum(step, qp.lb, out=step)  # into the box (np.clip costs more than both)
+        np.minimum(step, qp.ub, out=step)
+        return step
 
 
 _FLAGS = {-1: "infeasible", -2: "cycling", -3: "unbounded", -4: "iteration limit",
