@@ -56,6 +56,7 @@ def realtime(seconds: float, progress) -> dict:
     from wbik.core.walking import scripted_walk
     from wbik.core.walking.script import Segment
     from wbik.server.cli.walk import CommandPublisher, run_walk
+    from wbik.v1 import stream_pb2
 
     port = free_port()
     ep = f"tcp/127.0.0.1:{port}"
@@ -74,20 +75,20 @@ def realtime(seconds: float, progress) -> dict:
         with CommandPublisher("go1", connect=[ep]) as pub:
             if not pub.wait_for_state(20):
                 raise RuntimeError("the stream published no state")
-            orig = pub._on_state
 
-            def on_state(sample):
-                orig(sample)
-                states.append(pub.state)
+            def on_state(sample):  # every state of the walk, beside the publisher's own subscriber
+                m = stream_pb2.RobotState()
+                m.ParseFromString(sample.payload.to_bytes())
+                states.append(m)
 
-            pub._sub.undeclare()
-            pub._sub = pub.session.declare_subscriber("wbik/go1/state", on_state)
+            sub = pub.session.declare_subscriber("wbik/go1/state", on_state)
             scale = seconds / 20.0
             segs = [Segment(s.duration * scale, s.command) for s in scripted_walk("trot")]
             progress(f"real-time walk, {seconds:g} s at 500 Hz")
             first = pub.latest().timing
             run_walk(segs, pub, rate=50.0, progress=False)
             time.sleep(0.2)
+            sub.undeclare()
             last = states[-1].timing
         ticks = last.ticks_total - first.ticks_total
         missed = last.missed_total - first.missed_total
