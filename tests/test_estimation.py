@@ -283,3 +283,23 @@ def test_bad_measurements_fail_loudly(go1, trot):
         est.update(m, DT)
     with pytest.raises(ValueError):
         BaseEstimator(load_robot("planar2"))
+
+
+def test_a_loop_faster_than_its_measurements_holds_the_differentiated_velocities(go1, trot):
+    """Measurements at 250 Hz into a 500 Hz loop, without joint velocities or a gyro: every
+    measurement comes to two ticks. The repeat holds the velocities differentiated over the 4 ms
+    between measurements (on the robot's clock) instead of differentiating to zero; the base
+    velocity is then as good as with a measurement per tick (noise-free: ≈ 1e-3 m/s rms, the
+    backward difference now lagging by 2 ms)."""
+    meas = measurements(trot, joint_velocities=False, gyro=False)
+    est = BaseEstimator(go1, SYNTHETIC)
+    V, W = [], []
+    for k in range(len(meas)):
+        e = est.update(meas[k - k % 2], trot.dt, trot.contacts[k], trot.progress[k], FlatTerrain())
+        V.append(e.linear_velocity)
+        W.append(e.angular_velocity)
+    assert e.joint_velocity_source == "differentiated" and e.angular_velocity_source == "differentiated"
+    half = slice(0, None, 2)  # the ticks whose measurement is new, against the truth of its time
+    assert rms(np.array(V)[half] - trot.v[half]).max() < 0.01
+    assert rms(np.array(V)[1::2] - trot.v[0:-1:2][: len(V[1::2])]).max() < 0.01  # the repeats hold it
+    assert rms(np.array(W)[half] - trot.omega[half]).max() < 0.005

@@ -4,15 +4,20 @@ One :meth:`BaseEstimator.update` per control tick takes a :class:`~wbik.core.mea
 the gait's planned contacts (and how far through its stance each foot is, so trust can ramp out
 before lift-off), dt and optionally the terrain, and returns a :class:`BaseEstimate`:
 
-1. joint velocities: measured, else (q_k − q_{k−1}) / dt (zero on the first tick);
+1. joint velocities: measured, else (q_k − q_{k−1}) / Δt (zero on the first tick);
 2. attitude R (:mod:`.orientation`): the IMU quaternion (optionally complementary-filtered with
-   the gyro); angular velocity ω: the gyro, else the external twist, else log(R_{k−1}ᵀ R_k) / dt;
+   the gyro); angular velocity ω: the gyro, else the external twist, else log(R_{k−1}ᵀ R_k) / Δt;
 3. legs (:mod:`.leg_kinematics`): r_i = fk_i(q), u_i = ω × r_i + J_i q̇ in base axes;
 4. contact trust c_i (:mod:`.contact_trust`);
 5. the Kalman filter (:mod:`.kalman`): predict with a = R·a_imu + g, update with f_i − p = R r_i,
    v = −R u_i over stance feet, f_i,z = h(f_i,x, f_i,y) + ``foot_height_offset`` (terrain given) or
    the foot's height at touch-down (no terrain), and the external base position/velocity when the
    measurement carries them and the options allow.
+
+Δt is the time between the two measurements on the robot's clock (``Measurement.time``) when it
+advanced, else the tick's dt. A loop that ticks faster than its measurements come hands the same
+measurement to several ticks: such a repeat (the same time and the same joint positions) holds the
+differentiated velocities of the last new measurement instead of differentiating to zero.
 
 The first update initialises the state from the kinematics: p_xy from the external position, else
 ``initial_xy``; p_z so the stance feet stand on the terrain (z = 0 without one); v = 0 (or external).
@@ -107,6 +112,9 @@ class BaseEstimator:
         self.initialized = False
         self._q_prev: np.ndarray | None = None
         self._R_prev: np.ndarray | None = None
+        self._t_prev = math.nan                 # the previous measurement's time (robot clock)
+        self._dq_diff = np.zeros(robot.n_joints)  # the last differentiated joint velocities
+        self._w_diff = np.zeros(3)              # the last differentiated angular velocity
         self._td_height = np.full(self.n_feet, np.nan)
         self.last: BaseEstimate | None = None
 
@@ -114,6 +122,9 @@ class BaseEstimator:
         """Forget everything: the next update initialises again."""
         self.initialized = False
         self._q_prev = self._R_prev = None
+        self._t_prev = math.nan
+        self._dq_diff[:] = 0.0
+        self._w_diff[:] = 0.0
         self._td_height[:] = np.nan
         self.attitude.reset()
         self.trust.reset()
@@ -143,13 +154,19 @@ class BaseEstimator:
         ext_w = _vector("base_angular_velocity", m.base_angular_velocity, 3)
         height_fn = _height_function(terrain)
 
-        # 1. joint velocities
+        # 1. joint velocities (Δt on the robot's clock; a repeated measurement holds the last ones)
+        t, q_prev = float(m.time), self._q_prev
+        repeat = q_prev is not None and t == self._t_prev and np.array_equal(q, q_prev)
+        span = t - self._t_prev if t > self._t_prev and math.isfinite(t) else dt
         if dq is not None:
             dq_source = "measured"
         else:
-            dq = np.zeros(nj) if self._q_prev is None else (q - self._q_prev) / dt
+            if q_prev is not None and not repeat:
+                np.divide(q - q_prev, span, out=self._dq_diff)
+            dq = self._dq_diff.copy()
             dq_source = "differentiated"
         self._q_prev = q.copy()  # the caller may reuse its buffer
+        self._t_prev = t
 
         # 2. attitude and angular velocity
         R = self.attitude.update(dt, quat, gyro, ext_quat).copy()
@@ -158,7 +175,9 @@ class BaseEstimator:
         elif ext_w is not None:
             omega, w_source = ext_w, "external"
         else:
-            omega = np.zeros(3) if self._R_prev is None else pin.log3(self._R_prev.T @ R) / dt
+            if not repeat and self._R_prev is not None:
+                self._w_diff[:] = pin.log3(self._R_prev.T @ R) / span
+            omega = self._w_diff.copy()
             w_source = "differentiated"
         self._R_prev = R
 
