@@ -10,7 +10,10 @@ setpoints and state, so the loop runs at its full rate. Three runs:
 - **500 Hz while serving 200 solves/s**: the same stream while a plain client (blocking for its
   reply) asks for the stance solve 200 times a second; a probe process measures the bare get (to a
   bare queryable with its own embedded router) and the solve in process meanwhile, as anchors;
-- **1 kHz**: missed ticks and tick compute, no solves.
+- **1 kHz**: missed ticks and tick compute, no solves;
+- **placed**: the 1 kHz run and the run while serving again, with ``wbik serve --solve-cpus 0
+  --stream-cpus 1 --stream-priority 80`` (a CPU each, the loop's thread SCHED_FIFO; README,
+  Real-time placement). Skipped, and said so, on one CPU or without the right to real-time priority.
 
 Targets: 500 Hz < 0.1 % missed, tick p99 < 2 ms; while serving, < 0.1 % missed and the solve round
 trip p50 ≤ bare get p50 + solve p50 + 150 µs, p99 ≤ 1.5 ms; 1 kHz < 0.1 % missed, tick p99 < 500 µs.
@@ -19,6 +22,8 @@ trip p50 ≤ bare get p50 + solve p50 + 150 µs, p99 ≤ 1.5 ms; 1 kHz < 0.1 % m
 from __future__ import annotations
 
 import json
+import os
+import resource
 
 from harness import Child, endpoint, latency_rows, pct, tmpdir
 
@@ -27,11 +32,23 @@ P99_TARGET_US = {500.0: 2000.0, 1000.0: 500.0}
 SOLVE_RATE = 200.0      # solves per second while the stream runs
 RT_P99_TARGET_US = 1500.0
 OVERHEAD_TARGET_US = 150.0
+PLACED = ("--solve-cpus", "0", "--stream-cpus", "1", "--stream-priority", "80")
+PLACED_NAME = "placed: stream CPU 1, SCHED_FIFO 80; solve CPU 0"
 
 
-def measure_stream(rate: float, duration: float, solves: float = 0.0) -> dict:
+def can_place() -> str | None:
+    """Why the placed runs cannot run here (None: they can)."""
+    if len(os.sched_getaffinity(0)) < 2 or not {0, 1} <= os.sched_getaffinity(0):
+        return "needs CPUs 0 and 1"
+    if os.geteuid() != 0 and resource.getrlimit(resource.RLIMIT_RTPRIO)[0] < 80:
+        return "no right to real-time priority 80 (root, CAP_SYS_NICE or ulimit -r)"
+    return None
+
+
+def measure_stream(rate: float, duration: float, solves: float = 0.0, serve_args: tuple[str, ...] = ()) -> dict:
     ep = endpoint()
-    with tmpdir() as d, Child("serve", "--listen", ep, "--", "--log-dir", d, "--rate", str(rate)) as server:
+    with tmpdir() as d, Child("serve", "--listen", ep, "--", "--log-dir", d, "--rate", str(rate),
+                              *serve_args) as server:
         streamer = Child("streamer", "--connect", ep, "--duration", duration, ready_timeout=0)
         others = []
         try:
@@ -96,9 +113,26 @@ def run(args) -> list[dict]:
     rows += _stream_rows("stream 500 Hz", 500.0, measure_stream(500.0, duration), duration, P99_TARGET_US[500.0])
 
     args.progress(f"stream at 500 Hz while serving {SOLVE_RATE:g} solves/s for {duration:g} s")
-    res = measure_stream(500.0, duration, SOLVE_RATE)
-    sec = f"stream 500 Hz + {SOLVE_RATE:g} solves/s"
-    rows += _stream_rows(sec, 500.0, res, duration, None)[:2]
+    rows += _serving_rows(f"stream 500 Hz + {SOLVE_RATE:g} solves/s", duration)
+
+    args.progress(f"stream at 1 kHz for {duration:g} s")
+    rows += _stream_rows("stream 1 kHz", 1000.0, measure_stream(1000.0, duration), duration, P99_TARGET_US[1000.0])
+
+    why_not = can_place()
+    if why_not:
+        args.progress(f"placed runs skipped: {why_not}")
+        return rows
+    args.progress(f"stream at 1 kHz, {PLACED_NAME}, for {duration:g} s")
+    rows += _stream_rows(f"stream 1 kHz, {PLACED_NAME}", 1000.0, measure_stream(1000.0, duration, serve_args=PLACED),
+                         duration, P99_TARGET_US[1000.0])
+    args.progress(f"stream at 500 Hz while serving {SOLVE_RATE:g} solves/s, {PLACED_NAME}, for {duration:g} s")
+    rows += _serving_rows(f"stream 500 Hz + {SOLVE_RATE:g} solves/s, {PLACED_NAME}", duration, PLACED)
+    return rows
+
+
+def _serving_rows(sec: str, duration: float, serve_args: tuple[str, ...] = ()) -> list[dict]:
+    res = measure_stream(500.0, duration, SOLVE_RATE, serve_args)
+    rows = _stream_rows(sec, 500.0, res, duration, None)[:2]
     b, s, r = pct(res["bare_us"]), pct(res["solve_us"]), pct(res["rt_us"])
     budget = b["p50"] + s["p50"] + OVERHEAD_TARGET_US
     rows += latency_rows(sec, "solve round trip, plain client, meanwhile", res["rt_us"], keys=("p50", "p99", "max"),
@@ -118,7 +152,4 @@ def run(args) -> list[dict]:
     rows.append({"section": sec, "metric": "solve requests unanswered / sent late by the client",
                  "value": float(res["rt_errors"]), "unit": "",
                  "anchor": {"name": "late slots", "value": float(res["rt_late"])}})
-
-    args.progress(f"stream at 1 kHz for {duration:g} s")
-    rows += _stream_rows("stream 1 kHz", 1000.0, measure_stream(1000.0, duration), duration, P99_TARGET_US[1000.0])
     return rows

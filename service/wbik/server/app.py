@@ -17,6 +17,7 @@ from .mcaplog import McapLog, default_log_path
 from .mcaplog.process import LogProcess
 from .mcaplog.recovery import RecoveryReport, recover_directory, rescue
 from .mcaplog.visuals import VisualChannels
+from .placement import Placement
 from .service import DEFAULT_BUSY_POLL_S, IKService
 from .stream import StreamOptions, StreamService
 from .zenoh_config import ZenohOptions
@@ -54,6 +55,9 @@ class AppOptions:
     busy_poll_s: float = DEFAULT_BUSY_POLL_S
     # wbik serve: failures of one worker process within a minute before the service goes down
     max_restarts: int = 5
+    # wbik serve: the CPUs of each worker process and the real-time priority of its loop (placement.py)
+    solve_placement: Placement = field(default_factory=Placement)
+    stream_placement: Placement = field(default_factory=Placement)
 
 
 def _workspace(spec):

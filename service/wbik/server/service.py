@@ -208,6 +208,11 @@ class IKService:
             self._last_warning = now
             log.error("%s\n%s", text, traceback.format_exc())
 
+    @property
+    def loop_thread(self) -> threading.Thread:
+        """The thread that serves the queries."""
+        return self._worker
+
     def _withdraw(self) -> None:
         token, self._token = self._token, None
         if token is not None:

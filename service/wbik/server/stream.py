@@ -385,6 +385,11 @@ class StreamService:
         tb = traceback.format_exc()
         self._warn_fault(log.error, f"walking loop of {self.namespace}, tick fault #{self.tick_faults}: {text}\n{tb}")
 
+    @property
+    def loop_thread(self) -> threading.Thread:
+        """The thread of the control loop."""
+        return self._thread
+
     def _withdraw(self) -> None:
         token, self._token = self._token, None
         if token is not None:

@@ -202,10 +202,12 @@ class Supervisor:
             # also checks the config before any process starts
             link_auth = self.link.router_config(o.zenoh, self.namespace)[1]
         self.workers["solve"] = _Worker("solve", WorkerConfig(role="solve", link=self.link, busy_poll_s=o.busy_poll_s,
-                                                              zenoh_log=bool(security._AUDIT), **base))
+                                                              zenoh_log=bool(security._AUDIT),
+                                                              placement=o.solve_placement, **base))
         if self.stream_options is not None:
             self.workers["stream"] = _Worker("stream", WorkerConfig(role="stream", link=self.link, link_auth=link_auth,
-                                                                    stream=self.stream_options, **base))
+                                                                    stream=self.stream_options,
+                                                                    placement=o.stream_placement, **base))
         self._starting = True
         try:
             for w in self.workers.values():  # in order: the stream joins the solve worker's router

@@ -43,6 +43,7 @@ import traceback
 from dataclasses import dataclass, field
 from typing import Any
 
+from .placement import Placement, pin_process, raise_priority
 from .private_link import PrivateLink
 from .service import DEFAULT_BUSY_POLL_S
 from .stream import StreamOptions
@@ -72,6 +73,7 @@ class WorkerConfig:
     stream: StreamOptions | None = None
     log_level: int = logging.WARNING
     zenoh_log: bool = False                    # start Zenoh's own logger (``--acl-audit``: fd 1 is the audit file)
+    placement: Placement = field(default_factory=Placement)  # CPUs of the process, real-time priority of its loop
 
 
 # -- the control socket ------------------------------------------------------------------------
@@ -152,6 +154,7 @@ class Worker:
         from .mcaplog.records import LogRecordChannel, log_topic
 
         c = self.config
+        pin_process(c.placement.cpus)  # before any thread starts: they all inherit it
         if c.zenoh_log:
             zenoh.init_log_from_env_or("error")
         if self.log_fd is not None:
@@ -167,6 +170,7 @@ class Worker:
             self.part = IKService(self.session, robot, self.mcap, instance=c.instance,
                                   namespace=c.namespace, workspace=c.workspace,
                                   busy_poll_s=c.busy_poll_s, on_fault=self.on_fault)
+            raise_priority(self.part.loop_thread.native_id, c.placement.priority, "the solve worker's thread")
             return {"key": self.part.key_solve, "routers": len(list(self.session.info.routers_zid()))}
         if c.role == "stream":
             from .stream import StreamService
@@ -181,6 +185,7 @@ class Worker:
             self.part = StreamService(self.session, robot, self.mcap, namespace=c.namespace,
                                       options=c.stream, instance=c.instance, on_fault=self.on_fault)
             self.part.workspace = c.workspace
+            raise_priority(self.part.loop_thread.native_id, c.placement.priority, "the walking loop")
             return {"key": self.part.key_joints}
         raise ValueError(f"unknown worker role {c.role!r}")
 
@@ -230,7 +235,7 @@ class Worker:
         while not self.stop.wait(HEARTBEAT_S):
             why = self.stalled()
             if why:
-                stack = _stack_of(self.part._thread)
+                stack = _stack_of(self.part.loop_thread)
                 log.error("the %s loop stalled (%s); where it is:\n%s", self.config.role, why, stack)
                 self.fault = (f"stalled: {why}", stack)
                 break

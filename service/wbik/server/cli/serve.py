@@ -53,6 +53,33 @@ def supervision_args(p: argparse.ArgumentParser) -> None:
                         "service with exit code 1 (default 5; 0: stop at the first failure)")
 
 
+def placement_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("placement (Linux; see README, Real-time placement)")
+    g.add_argument("--solve-cpus", metavar="LIST",
+                   help="run the solve worker (and its Zenoh router) only on these CPUs, e.g. 0 or 0,2 or 0-1")
+    g.add_argument("--stream-cpus", metavar="LIST", help="run the walking stream's worker only on these CPUs")
+    g.add_argument("--stream-priority", type=int, default=0, metavar="N",
+                   help="give the walking loop's thread the real-time policy SCHED_FIFO at priority N (1-99; needs "
+                        "root or CAP_SYS_NICE; default 0: the normal policy)")
+    g.add_argument("--solve-priority", type=int, default=0, metavar="N",
+                   help="the same for the thread that serves solve requests")
+
+
+def placement_options(args) -> dict[str, Any]:
+    """AppOptions' worker placements from the flags of :func:`placement_args` (CliError for a bad one)."""
+    from wbik.server.placement import Placement, parse_cpus
+
+    out = {}
+    for role in ("solve", "stream"):
+        cpus, priority = getattr(args, f"{role}_cpus"), getattr(args, f"{role}_priority")
+        try:
+            out[f"{role}_placement"] = Placement(parse_cpus(cpus) if cpus is not None else None, priority)
+        except ValueError as exc:
+            flag = f"--{role}-cpus {cpus}" if cpus is not None and "CPU" in str(exc) else f"--{role}-priority"
+            raise CliError(f"{flag}: {exc}") from None
+    return out
+
+
 def busy_poll_options(args) -> dict[str, Any]:
     return {} if args.busy_poll_us is None else {"busy_poll_s": max(0.0, args.busy_poll_us) * 1e-6}
 
@@ -336,6 +363,7 @@ def check_robot(name: str):
 
 def cmd_serve(args) -> int:
     from wbik.server.app import AppOptions
+    from wbik.server.placement import describe
     from wbik.server.supervisor import ServiceFailed, Supervisor
     from wbik.server.zenoh_config import ZenohOptions
 
@@ -372,7 +400,7 @@ def cmd_serve(args) -> int:
         raise CliError(f"--zenoh-config {args.zenoh_config}: no such file")
     opts = AppOptions(robot=args.robot, namespace=args.namespace, zenoh=zenoh_opts,
                       log_dir=None if args.no_log else args.log_dir, log_path=args.log,
-                      max_restarts=args.max_restarts, **busy_poll_options(args),
+                      max_restarts=args.max_restarts, **busy_poll_options(args), **placement_options(args),
                       **log_options(args), **stream, **safety)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -387,14 +415,18 @@ def cmd_serve(args) -> int:
             f"cannot write the log at {exc.filename or args.log or args.log_dir}: {exc.strerror or exc}") from None
     routers = int(sup.workers["solve"].info.get("routers", 0))
     print(f"wbik: serving {sup.key_solve} for {sup.robot.name} ({sup.robot.n_joints} joints); "
-          f"{describe_zenoh(zenoh_opts, routers)}; log {sup.log_path or 'off'}", flush=True)
+          f"{describe_zenoh(zenoh_opts, routers)}; log {sup.log_path or 'off'}"
+          + (f"; solve worker on {describe(opts.solve_placement)}" if describe(opts.solve_placement) else ""),
+          flush=True)
     if stream_off:
         print(stream_off, flush=True)
     if opts.stream is not None:
         ns, so = sup.namespace, opts.stream
         idle = f"idle at {so.idle_rate:g} Hz without subscribers" if so.idle_rate > 0 else "never idle"
+        where = describe(opts.stream_placement)
         print(f"wbik: walking stream {protocol.cmd_base(ns)} → {protocol.joints(ns)}, {protocol.state(ns)} at "
-              f"{so.rate:g} Hz (gait {so.gait}, terrain {so.terrain}); {idle}", flush=True)
+              f"{so.rate:g} Hz (gait {so.gait}, terrain {so.terrain}); {idle}" + (f"; on {where}" if where else ""),
+              flush=True)
     try:
         code = sup.run(stop)
     finally:
@@ -426,6 +458,7 @@ def add_parser(sub) -> None:
                         "flags given here override it")
     service_args(s)
     supervision_args(s)
+    placement_args(s)
     log_args(s)
     stream_args(s)
     security_args(s)
