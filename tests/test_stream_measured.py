@@ -73,7 +73,10 @@ def test_closed_loop_over_zenoh(tmp_path):
         assert last.tick_faults == 0, last.last_fault
         went = last.base_estimate.position.x - s.base_estimate.position.x
         assert went > 0.1, f"the estimate moved {went:.2f} m while the robot walked {moved:.2f} m"
-        j = joints.latest()
+        # the latest setpoints of a closed-loop tick (the latest of all may be open loop already: the
+        # simulator stopped above, and 50 ms later the loop opens)
+        closed_ticks = {m.tick for m in closed}
+        j = next(m for m in reversed(joints.snapshot()) if m.tick in closed_ticks)
         assert len(j.torques) == len(j.kp) == len(j.kd) == len(j.joint_names) == 12
         assert max(j.kp) > 0 and any(abs(t) > 0.1 for t in j.torques)
         # measurements stop: the loop goes open again
