@@ -55,8 +55,7 @@ def parse_cpus(text: str) -> tuple[int, ...]:
         cpus.update(range(first, last + 1))
     have = available_cpus()
     if not cpus <= have:
-        missing = ",".join(str(c) for c in sorted(cpus - have))
-        raise ValueError(f"CPU {missing} is not available here (this process may use {_list(have)})")
+        raise ValueError(f"CPU {_list(cpus - have)} is not available here (this process may use {_list(have)})")
     return tuple(sorted(cpus))
 
 

@@ -156,7 +156,8 @@ class BaseEstimator:
 
         # 1. joint velocities (Δt on the robot's clock; a repeated measurement holds the last ones)
         t, q_prev = float(m.time), self._q_prev
-        repeat = q_prev is not None and t == self._t_prev and np.array_equal(q, q_prev)
+        differentiate = dq is None or (gyro is None and ext_w is None)
+        repeat = differentiate and q_prev is not None and t == self._t_prev and np.array_equal(q, q_prev)
         span = t - self._t_prev if t > self._t_prev and math.isfinite(t) else dt
         if dq is not None:
             dq_source = "measured"

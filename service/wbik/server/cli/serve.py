@@ -71,12 +71,15 @@ def placement_options(args) -> dict[str, Any]:
 
     out = {}
     for role in ("solve", "stream"):
-        cpus, priority = getattr(args, f"{role}_cpus"), getattr(args, f"{role}_priority")
+        text, priority = getattr(args, f"{role}_cpus"), getattr(args, f"{role}_priority")
         try:
-            out[f"{role}_placement"] = Placement(parse_cpus(cpus) if cpus is not None else None, priority)
+            cpus = parse_cpus(text) if text is not None else None
         except ValueError as exc:
-            flag = f"--{role}-cpus {cpus}" if cpus is not None and "CPU" in str(exc) else f"--{role}-priority"
-            raise CliError(f"{flag}: {exc}") from None
+            raise CliError(f"--{role}-cpus {text}: {exc}") from None
+        try:
+            out[f"{role}_placement"] = Placement(cpus, priority)
+        except ValueError as exc:
+            raise CliError(f"--{role}-priority: {exc}") from None
     return out
 
 
@@ -414,10 +417,10 @@ def cmd_serve(args) -> int:
         raise CliError(
             f"cannot write the log at {exc.filename or args.log or args.log_dir}: {exc.strerror or exc}") from None
     routers = int(sup.workers["solve"].info.get("routers", 0))
+    solve_where = describe(opts.solve_placement)
     print(f"wbik: serving {sup.key_solve} for {sup.robot.name} ({sup.robot.n_joints} joints); "
           f"{describe_zenoh(zenoh_opts, routers)}; log {sup.log_path or 'off'}"
-          + (f"; solve worker on {describe(opts.solve_placement)}" if describe(opts.solve_placement) else ""),
-          flush=True)
+          + (f"; solve worker on {solve_where}" if solve_where else ""), flush=True)
     if stream_off:
         print(stream_off, flush=True)
     if opts.stream is not None:
