@@ -19,6 +19,12 @@ in one matrix product. Tasks fill their rows through their kind's :class:`~wbik.
 Targets are read at every fill, so moving a target in place needs no rebuild; a change of any
 task's weight is picked up at the next fill.
 
+The compiled kernel (:mod:`wbik.core.kernel`) does the hot part when it is built: the frame and
+posture rows, the product, the joint-limit box and the Cholesky solve, each one call on these same
+buffers; the fillers hand it their segments when the builder first fills (``native_segments``), and
+keep to Python what it does not do (orientation errors, CoM rows, hard rows, other limits).
+``native=False`` keeps everything in numpy (the tests' reference).
+
 :meth:`QPBuilder.unconstrained` is the exact shortcut: P ≻ 0, so the QP has one minimiser, and
 when the unconstrained one Δq* = −P⁻¹c (one Cholesky solve) satisfies every limit, the KKT
 conditions hold with zero multipliers and Δq* *is* the QP's solution: no solver is needed.
@@ -32,6 +38,7 @@ from typing import Any
 import numpy as np
 from scipy.linalg import lapack
 
+from . import kernel
 from .configuration import Configuration
 from .limits import Limit
 from .qp import QP
@@ -54,7 +61,8 @@ def _groups(tasks: Sequence[Task], robot: Robot, own_fillers: bool = True) -> li
 class QPBuilder:
     """Buffers of one step's QP for fixed lists of tasks and limits; ``fill(config)`` then read."""
 
-    def __init__(self, robot: Robot, tasks: Sequence[Task], limits: Sequence[Limit], damping: float = 1e-6):
+    def __init__(self, robot: Robot, tasks: Sequence[Task], limits: Sequence[Limit], damping: float = 1e-6,
+                 native: bool = True):
         if not (np.isfinite(damping) and damping >= 0):
             raise ValueError(f"damping must be finite and non-negative, got {damping!r}")
         self.robot = robot
@@ -134,6 +142,20 @@ class QPBuilder:
         self._fills += [(f.fill, Av, bv) for f, Av, bv in self._hard_views]
         self._wcol = self.w[:, None]
         self._WJeT = self.WJe.T
+        # the compiled kernel (kernel.StepKernel), made at the first fill: it needs the Data it reads
+        self.native = native
+
+    @property
+    def native(self) -> bool:
+        """Whether the compiled kernel fills, multiplies and solves (when it is built; else numpy does)."""
+        return self._native
+
+    @native.setter
+    def native(self, on: bool) -> None:
+        self._native = bool(on) and kernel.AVAILABLE
+        self._kernel: kernel.StepKernel | None = None
+        self._python_fills = self._fills
+        self._python_limits = self.limits
 
     # -- weights --------------------------------------------------------------------------------
     def _refresh_weights(self) -> None:
@@ -158,27 +180,61 @@ class QPBuilder:
         self._shaped = bool(on)
 
     # -- filling --------------------------------------------------------------------------------
+    def _make_kernel(self, config: Configuration) -> None:
+        """Hand the soft fillers' native segments to a compiled kernel reading ``config.data``; the
+        rest (hard rows, kinds without segments, the orientation errors) stays with Python."""
+        frames: list[kernel.FrameSegment] = []
+        postures: list[kernel.PostureSegment] = []
+        fills = []
+        for f, Jv, ev in self._views:
+            native = getattr(f, "native_segments", None)
+            rest = native(config.data, Jv, ev, frames, postures) if native is not None else f.fill
+            if rest is not None:
+                fills.append((rest, Jv, ev))
+        fills += [(f.fill, Av, bv) for f, Av, bv in self._hard_views]
+        boxes = [lim.native_box() for lim in self.limits if hasattr(lim, "native_box")]
+        self._kernel = kernel.StepKernel(config.data, self.robot.nq, frames, postures, boxes, self.Je, self.w,
+                                         self.WJe, self.M, self.lb, self.ub)
+        self._python_fills = fills
+        self._python_limits = [lim for lim in self.limits if not hasattr(lim, "native_box")]
+
     def fill(self, config: Configuration) -> None:
         """Rows of every task and P, c at ``config`` (its kinematics already computed)."""
         if self._weights_version != Task.weights_version:
             self._refresh_weights()
         self.config = config
-        for fill, J, e in self._fills:
+        k = self._kernel
+        if self._native and (k is None or k.data is not config.data):
+            self._make_kernel(config)
+            k = self._kernel
+        for fill, J, e in self._python_fills:
             fill(config, J, e)
+        if k is not None and not self._shaped:
+            k.fill(config.q)
+            return
+        if k is not None:
+            k.rows(config.q)
         if self._shaped:
             for f, _, ev in self._views:
                 f.shape(ev)
             for f, _, bv in self._hard_views:
                 f.shape(bv)
+        if k is not None:
+            k.product()
+            return
         np.multiply(self.Je, self._wcol, out=self.WJe)
         np.dot(self._WJeT, self.WJe, out=self.M)
 
     def fill_constraints(self, config: Configuration) -> None:
         """lb, ub and G, h at ``config``."""
         lb, ub = self.lb, self.ub
-        lb.fill(-np.inf)
-        ub.fill(np.inf)
-        for lim in self.limits:
+        k = self._kernel
+        if k is not None:
+            k.bounds(config.q)  # ±inf, then the limits the kernel holds
+        else:
+            lb.fill(-np.inf)
+            ub.fill(np.inf)
+        for lim in self._python_limits:
             lim.fill_bounds(config, lb, ub)
         for lim, Gv, hv in self._rows_limits:
             lim.fill_inequality(config, Gv, hv)
@@ -235,10 +291,16 @@ class QPBuilder:
         if self.A is not None:
             return None
         x: np.ndarray
-        _, x, info = lapack.dposv(self.P, self._mc)
-        if info != 0:
-            return None
-        for lim in self.limits:
+        k = self._kernel
+        if k is not None:
+            if k.solve(config.q) != 0:  # not positive definite, or a limit the kernel holds refuses x
+                return None
+            x = k.x.copy()
+        else:
+            _, x, info = lapack.dposv(self.P, self._mc)
+            if info != 0:
+                return None
+        for lim in self._python_limits:
             if not lim.admits(config, x):
                 return None
         return x

@@ -22,6 +22,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import nnls
 
+_max_of, _abs = np.maximum.reduce, np.abs  # bound once: a step calls scale() on the way to every backend
+
 
 class QPError(RuntimeError):
     """The backend found no solution (infeasible hard tasks or limits, or a numerical failure)."""
@@ -55,7 +57,8 @@ class QP:
 
     def scale(self) -> float:
         """The problem's scale: 1 + ‖c‖∞ (residuals below are relative to it)."""
-        return 1.0 + float(np.maximum.reduce(np.abs(self.c), initial=0.0))
+        c = self.c
+        return 1.0 + float(_max_of(_abs(c))) if c.shape[0] else 1.0
 
 
 def active_set(qp: QP, x: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 
+import daqp
 import numpy as np
 
 from ..qp import QP, QPError
@@ -40,8 +41,6 @@ class DaqpBackend(Backend):
 
     def solve(self, qp: QP, start: np.ndarray | None = None) -> np.ndarray:
         """``start``: a point near the solution, whose nearly active constraints start the active set."""
-        import daqp
-
         n = qp.n
         n_in = 0 if qp.G is None else qp.G.shape[0]
         n_eq = 0 if qp.A is None else qp.A.shape[0]

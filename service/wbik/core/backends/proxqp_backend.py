@@ -13,6 +13,7 @@ out to be the minimiser (a true infeasibility is reported as :class:`~wbik.core.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -23,6 +24,7 @@ from .refine import finish
 
 _BIG = 1e20  # proxsuite's stand-in for an infinite bound
 MAX_ITER_IN = 200
+_SOLVED: dict[str, Any] = {}  # "status": proxsuite's PROXQP_SOLVED, once proxsuite is imported
 
 
 class ProxqpBackend(Backend):
@@ -38,8 +40,11 @@ class ProxqpBackend(Backend):
         self._solver = None
 
     def solve(self, qp: QP) -> np.ndarray:
-        import proxsuite
+        import proxsuite  # on first use: it takes a while to import and not every solver needs it
 
+        solved = _SOLVED.get("status")
+        if solved is None:
+            solved = _SOLVED["status"] = proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
         n = qp.n
         n_eq = 0 if qp.A is None else qp.A.shape[0]
         n_in = 0 if qp.G is None else qp.G.shape[0]
@@ -52,6 +57,7 @@ class ProxqpBackend(Backend):
         G = qp.G if n_in else None
         h = qp.h if n_in else None
         dims = (n, n_eq, n_in)
+        eps = 1e-7 * qp.scale()
         try:
             if self._solver is None or self._dims != dims:
                 solver = proxsuite.proxqp.dense.QP(n, n_eq, n_in, True)
@@ -61,11 +67,11 @@ class ProxqpBackend(Backend):
                 s.max_iter_in = MAX_ITER_IN
                 s.verbose = False
                 s.initial_guess = proxsuite.proxqp.InitialGuess.COLD_START_WITH_PREVIOUS_RESULT
-                s.eps_abs = 1e-7 * qp.scale()
+                s.eps_abs = eps
                 solver.init(P, qp.c, A, b, G, l_in, h, lb, ub, compute_preconditioner=False)
                 self._solver, self._dims = solver, dims
             else:
-                self._solver.settings.eps_abs = 1e-7 * qp.scale()
+                self._solver.settings.eps_abs = eps
                 self._solver.update(P, qp.c, A, b, G, l_in, h, lb, ub, update_preconditioner=False)
             self._solver.solve()
         except (ValueError, RuntimeError) as exc:
@@ -74,9 +80,9 @@ class ProxqpBackend(Backend):
         res = self._solver.results
         status = res.info.status
         x = res.x.copy()
-        if not np.all(np.isfinite(x)):
+        if not math.isfinite(np.add.reduce(x)):
             self._solver = None  # do not warm-start from a failed solve
             raise QPError(f"proxsuite: {status.name} with a non-finite point")
-        if status != proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED:
+        if status != solved:
             self._solver = None
         return finish(qp, x)  # exact; raises QPError when the QP has no solution

@@ -17,6 +17,10 @@ and the solve repeats, up to MAX_ROUNDS times. That simple exchange can cycle on
 vertex (more active constraints than free directions); then :func:`finish` hands the point to
 daqp (an active-set solver, exact) as its warm start, which settles the active set properly —
 usually in a few iterations, since the backend's point is close.
+
+A QP whose only constraints are the box (the IK step's usual case) is refined by the compiled
+kernel's ``refine_box``, the same rounds in C (:mod:`wbik.core.kernel`); the numpy form below is
+the one for every QP, and the kernel's reference in the tests.
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import lapack
 
+from .. import kernel
 from ..qp import QP, active_set
 
 MAX_ROUNDS = 12
@@ -73,8 +78,18 @@ def _kkt_solve(qp: QP, lower: np.ndarray, upper: np.ndarray,
     return x, y[n_eq:], g
 
 
-def refine(qp: QP, x0: np.ndarray, tol: float = 1e-9) -> tuple[np.ndarray, bool]:
-    """(the exact minimiser near ``x0``, True) when its active set can be confirmed, else (``x0``, False)."""
+def refine(qp: QP, x0: np.ndarray, tol: float = 1e-9, native: bool = True) -> tuple[np.ndarray, bool]:
+    """(the exact minimiser near ``x0``, True) when its active set can be confirmed, else (``x0``, False).
+    ``native``: a box-only QP goes through the compiled kernel when it is built."""
+    if native and kernel.AVAILABLE and qp.A is None and qp.G is None:
+        x = np.empty(qp.n)
+        done = kernel.refine_box(qp.P, qp.c, qp.lb, qp.ub, x0, tol, x)
+        if done >= 0:  # −1: a reduced P the Cholesky refused; the numpy form has a least-squares fallback
+            return (x, True) if done else (x0, False)
+    return _refine(qp, x0, tol)
+
+
+def _refine(qp: QP, x0: np.ndarray, tol: float) -> tuple[np.ndarray, bool]:
     scale = qp.scale()
     ptol = tol * scale
     lower, upper, rows = active_set(qp, x0, max(1e-7 * scale, 10 * ptol))

@@ -36,6 +36,12 @@ class JointPositionLimit(Limit):
         lb[v] = np.maximum(lb[v], np.minimum(r.q_min - qj, 0.0))
         ub[v] = np.minimum(ub[v], np.maximum(r.q_max - qj, 0.0))
 
+    def native_box(self) -> tuple[list[int], list[int], np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """This limit for the compiled kernel: the joints' q and v indices, q_min, q_max, mid, half
+        (it computes :meth:`fill_bounds` and :meth:`admits` as they are written here)."""
+        r = self.robot
+        return [int(i) for i in r.idx_q], [int(i) for i in r.idx_v], r.q_min, r.q_max, self._mid, self._half
+
     def admits(self, config: Configuration, dq: np.ndarray) -> bool:
         """q_min ≤ q_j + Δq_j ≤ q_max: never looser than the box (which allows a zero step toward
         the outside from a configuration already beyond a limit)."""

@@ -9,13 +9,14 @@ they add nothing to the cost.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, TypeGuard
 
 import numpy as np
 import pinocchio as pin
 
 from ..configuration import Configuration
+from ..kernel import FrameSegment, PostureSegment, support_columns
 from ..robot import Robot
 from .task import RowFiller, Task
 
@@ -60,18 +61,31 @@ class FrameRows(RowFiller["FrameTask"]):
                       for i, t in enumerate(self.tasks) if _oriented(t)]
 
     def fill(self, config: Configuration, J: np.ndarray, e: np.ndarray) -> None:
-        data = config.data
-        if data is not self._data:
-            self._bind(data)
-        if self._generation != FrameRows.generation:
-            self._bind_targets()
-        model = self.model
-        np.concatenate([pin.getFrameJacobian(model, data, f, _LWA) for f in self.fids], out=J)
+        self._rotations(config, J, e)
+        np.concatenate([pin.getFrameJacobian(self.model, config.data, f, _LWA) for f in self.fids], out=J)
         E = e.reshape(len(self.fids), 6)
         np.subtract(self.T, self._trans, out=E[:, :3])
-        rot = self._rot
-        for i, task, Rt in self._rots:
-            E[i, 3:] = pin.log3(np.dot(task.target_rotation, Rt, out=rot))
+
+    def _rotations(self, config: Configuration, J: np.ndarray, e: np.ndarray) -> None:
+        """The orientation errors log₃(R_target R(q)ᵀ) (after binding to the data and the targets)."""
+        if config.data is not self._data:
+            self._bind(config.data)
+        if self._generation != FrameRows.generation:
+            self._bind_targets()
+        if self._rots:
+            E = e.reshape(len(self.fids), 6)
+            rot = self._rot
+            for i, task, Rt in self._rots:
+                E[i, 3:] = pin.log3(np.dot(task.target_rotation, Rt, out=rot))
+
+    def native_segments(self, data: pin.Data, J: np.ndarray, e: np.ndarray, frames: list[FrameSegment],
+                        postures: list[PostureSegment]) -> Callable[[Configuration, np.ndarray, np.ndarray], None]:
+        """Hand the Jacobians and translation errors to the compiled kernel (one segment per task);
+        what is left for Python to fill (the orientation errors) is returned."""
+        for i, f in enumerate(self.fids):
+            frames.append((data.oMf[f].translation, self.T[i], support_columns(self.model, f),
+                           J[6 * i:6 * i + 6], e[6 * i:6 * i + 6]))
+        return self._rotations
 
     def residuals(self, e: np.ndarray) -> np.ndarray:
         E = e.reshape(len(self.fids), 6)

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
+import pinocchio as pin
 
 from ..configuration import Configuration
+from ..kernel import FrameSegment, PostureSegment
 from ..robot import Robot
 from .task import RowFiller, Task
 
@@ -20,6 +22,13 @@ class PostureRows(RowFiller["PostureTask"]):
         q_j = config.q[self.robot.q_sel]
         for task, start, dim in zip(self.tasks, self.starts, self.dims):
             np.subtract(task.ref, q_j, out=e[start:start + dim])
+
+    def native_segments(self, data: pin.Data, J: np.ndarray, e: np.ndarray, frames: list[FrameSegment],
+                        postures: list[PostureSegment]) -> None:
+        """Hand every task's e = q_ref − q to the compiled kernel: nothing is left for Python."""
+        idx = [int(i) for i in self.robot.idx_q]
+        for task, start, dim in zip(self.tasks, self.starts, self.dims):
+            postures.append((idx, task.ref, e[start:start + dim]))
 
 
 class PostureTask(Task):
@@ -38,9 +47,22 @@ class PostureTask(Task):
         super().__init__(weight, hard, gain)
         self.name = "posture"
         self.dim = robot.n_joints
-        self.ref = np.asarray(q_ref, dtype=float)[robot.idx_q].copy()
+        self._ref = np.asarray(q_ref, dtype=float)[robot.idx_q].copy()
         self.selection = np.zeros((robot.n_joints, robot.nv))
         self.selection[np.arange(robot.n_joints), robot.idx_v] = 1.0
+
+    @property
+    def ref(self) -> np.ndarray:
+        """The reference of the actuated joints (n_joints,); set in place (the QP's kernel reads it there)."""
+        ref: np.ndarray = self._ref
+        return ref
+
+    @ref.setter
+    def ref(self, value: np.ndarray) -> None:
+        v = np.asarray(value, dtype=float)
+        if v.shape != self._ref.shape:
+            raise ValueError(f"posture reference must have shape {self._ref.shape}, got {v.shape}")
+        self._ref[:] = v
 
     def error(self, config: Configuration) -> np.ndarray:
         e: np.ndarray = self.ref - config.q[config.robot.idx_q]

@@ -28,6 +28,7 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
+from wbik.core import kernel
 from wbik.server.security import AccessPolicy, SecurityOptions, TlsOptions, enable_acl_audit
 
 from wbik_client.cli_support import CliError, Exit, first_line
@@ -421,6 +422,9 @@ def cmd_serve(args) -> int:
     print(f"wbik: serving {sup.key_solve} for {sup.robot.name} ({sup.robot.n_joints} joints); "
           f"{describe_zenoh(zenoh_opts, routers)}; log {sup.log_path or 'off'}"
           + (f"; solve worker on {solve_where}" if solve_where else ""), flush=True)
+    if not kernel.AVAILABLE:
+        print(f"wbik: warning: {kernel.WHY_NOT}; the IK step takes its numpy path (the same answers, about twice "
+              "as slow)", flush=True)
     if stream_off:
         print(stream_off, flush=True)
     if opts.stream is not None:

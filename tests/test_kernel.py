@@ -1,0 +1,217 @@
+"""The compiled kernel of the IK step against the numpy path it replaces, on every robot.
+
+The kernel (wbik/core/kernel/step.c) fills the frame and posture rows, forms M = (w·Je)ᵀ(w·Je),
+computes the joint-limit box and solves the unconstrained step; ``refine_box`` refines an
+iterative backend's answer on a box-only QP. Each is compared here with the numpy form that a
+builder made with ``native=False`` (and refine's ``native=False``) runs: the rows and the box to
+the bit, M and the step to rounding.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from wbik.core import Configuration, IKSolver, QPBuilder, kernel, load_robot
+from wbik.core.backends.daqp_backend import DaqpBackend
+from wbik.core.backends.refine import refine
+from wbik.core.limits import JointPositionLimit, JointVelocityLimit
+from wbik.core.qp import QP, QPError
+from wbik.core.robot import robot_names
+from wbik.core.tasks import BasePoseTask, ComTask, FramePoseTask, FramePositionTask, PostureTask
+
+
+def test_the_kernel_is_built():
+    """`make test` runs on the built package: a kernel that failed to compile must not pass unseen."""
+    assert kernel.AVAILABLE, kernel.WHY_NOT
+    assert kernel.WHY_NOT == ""
+
+
+def _tasks(robot, rng):
+    """Position tasks on the feet (or the last frame), a pose task on one of them, the base pose when
+    the robot floats, and posture: every kind of row the kernel fills, and a CoM task it does not."""
+    stand = Configuration(robot, robot.q_stand)
+    feet = list(robot.feet) or [robot.model.frames[-1].name]
+    tasks = [FramePositionTask(f, stand.position(f) + rng.normal(0, 0.02, 3), 1.0 + rng.random()) for f in feet]
+    R = pin.exp3(rng.normal(0, 0.3, 3))
+    tasks.append(FramePoseTask(feet[0], pin.SE3(R, stand.position(feet[0])), 0.5))
+    if robot.floating:
+        tasks.append(BasePoseTask.from_xyzquat(robot.base_frame, robot.q_stand[:3] + [0, 0, -0.03],
+                                               pin.Quaternion(pin.exp3(rng.normal(0, 0.1, 3))).coeffs(), 1.0))
+        tasks.append(ComTask(pin.centerOfMass(robot.model, robot.model.createData(), robot.q_stand), 0.1))
+    tasks.append(PostureTask(robot, robot.q_stand, 1e-3 * rng.random(robot.n_joints)))
+    return tasks
+
+
+def _configs(robot, rng, n):
+    out = []
+    for _ in range(n):
+        q = robot.random_q(rng)
+        if robot.floating:
+            q[:3] += rng.normal(0, 0.05, 3)
+            q[3:7] = pin.Quaternion(pin.exp3(rng.normal(0, 0.3, 3))).coeffs()
+        out.append(q)
+    return out
+
+
+def _pair(robot, tasks, limits, damping=1e-6):
+    native = QPBuilder(robot, tasks, limits, damping, native=True)
+    numpy = QPBuilder(robot, tasks, limits, damping, native=False)
+    return native, numpy
+
+
+@pytest.mark.parametrize("name", robot_names())
+def test_rows_box_and_step_equal_the_numpy_path(name):
+    robot = load_robot(name)
+    rng = np.random.default_rng(7)
+    tasks = _tasks(robot, rng)
+    limits = [JointPositionLimit(robot)]
+    a, b = _pair(robot, tasks, limits)
+    ca, cb = Configuration(robot, robot.q_stand), Configuration(robot, robot.q_stand)
+    agree = 0
+    for q in [robot.q_stand.copy(), *_configs(robot, rng, 12)]:
+        ca.update(q)
+        cb.update(q)
+        a.fill(ca)
+        b.fill(cb)
+        assert a._kernel is not None and b._kernel is None
+        np.testing.assert_array_equal(a.Je, b.Je)        # Jacobians and errors: to the bit
+        np.testing.assert_array_equal(a.WJe, b.WJe)
+        scale = np.abs(b.M).max()
+        assert np.abs(a.M - b.M).max() <= 1e-14 * scale  # summed in another order
+        np.testing.assert_array_equal(a.M, a.M.T)
+        a.fill_constraints(ca)
+        b.fill_constraints(cb)
+        np.testing.assert_array_equal(a.lb, b.lb)
+        np.testing.assert_array_equal(a.ub, b.ub)
+        xa, xb = a.unconstrained(ca), b.unconstrained(cb)
+        assert (xa is None) == (xb is None)
+        if xa is not None:
+            agree += 1
+            assert np.abs(xa - xb).max() <= 1e-10 * (1.0 + np.abs(xb).max())
+    assert agree >= 1  # the standing pose's step is admitted: the comparison of steps ran
+
+
+def test_gains_and_feedforward_are_applied_between_the_rows_and_the_product():
+    robot = load_robot("go1")
+    rng = np.random.default_rng(3)
+    tasks = _tasks(robot, rng)
+    for t in tasks[:3]:  # three of the feet's position tasks
+        assert isinstance(t, FramePositionTask)
+        t.gain = 0.4
+        t.feedforward = rng.normal(0, 0.01, 3)
+    a, b = _pair(robot, tasks, [JointPositionLimit(robot)])
+    a.shaping(True)
+    b.shaping(True)
+    c = Configuration(robot, _configs(robot, rng, 1)[0])
+    a.fill(c)
+    b.fill(c)
+    np.testing.assert_array_equal(a.Je, b.Je)
+    assert np.abs(a.M - b.M).max() <= 1e-14 * np.abs(b.M).max()
+    a.shaping(False)
+    a.fill(c)
+    assert not np.array_equal(a.Je, b.Je)  # the gains did change the rows
+
+
+def test_targets_and_posture_references_moved_in_place_reach_the_kernel():
+    robot = load_robot("go1")
+    rng = np.random.default_rng(5)
+    tasks = _tasks(robot, rng)
+    native = IKSolver(robot, tasks)
+    numpy = IKSolver(robot, tasks)
+    numpy.builder.native = False
+    q = robot.q_stand.copy()
+    first = native.step(q).dq
+    tasks[0].target = tasks[0].target + np.array([0.0, 0.0, 0.01])
+    posture = next(t for t in tasks if isinstance(t, PostureTask))
+    posture.ref = posture.ref + 0.05
+    a, b = native.step(q), numpy.step(q)
+    assert np.abs(a.dq - first).max() > 1e-4
+    assert np.abs(a.dq - b.dq).max() <= 1e-10 * (1.0 + np.abs(b.dq).max())
+    with pytest.raises(ValueError, match="shape"):
+        posture.ref = np.zeros(3)
+
+
+def test_a_builder_filled_from_another_configuration_follows_its_data():
+    robot = load_robot("go1")
+    rng = np.random.default_rng(9)
+    tasks = _tasks(robot, rng)
+    a, b = _pair(robot, tasks, [JointPositionLimit(robot)])
+    for q in _configs(robot, rng, 3):
+        c = Configuration(robot, q)  # a new Data each time
+        a.fill(c)
+        b.fill(c)
+        np.testing.assert_array_equal(a.Je, b.Je)
+        assert a._kernel is not None and a._kernel.data is c.data
+
+
+def test_limits_the_kernel_does_not_hold_still_bound_the_step():
+    """A velocity limit stays with Python: the kernel's box and its own are intersected."""
+    robot = load_robot("go1")
+    tasks = _tasks(robot, np.random.default_rng(2))
+    vel = JointVelocityLimit(robot, dt=1e-3)
+    a, b = _pair(robot, tasks, [JointPositionLimit(robot), vel])
+    c = Configuration(robot, robot.q_stand)
+    for x in (a, b):
+        x.fill(c)
+        x.fill_constraints(c)
+    np.testing.assert_array_equal(a.lb, b.lb)
+    np.testing.assert_array_equal(a.ub, b.ub)
+    assert np.isfinite(a.lb[robot.idx_v]).all() and (a.ub[robot.idx_v] <= robot.v_max * 1e-3 + 1e-15).all()
+    assert a.unconstrained(c) is None and b.unconstrained(c) is None  # 1 ms of travel does not admit the step
+
+
+@st.composite
+def box_qps(draw):
+    """A random strictly convex QP with a box (some sides infinite), conditioned from 1 to ~1e8."""
+    n = draw(st.integers(1, 24))
+    seed = draw(st.integers(0, 2**32 - 1))
+    rng = np.random.default_rng(seed)
+    A = rng.normal(size=(n + 2, n))
+    P = A.T @ A + 10 ** draw(st.floats(-8, 0)) * np.eye(n)
+    c = rng.normal(size=n) * 10 ** draw(st.floats(-3, 2))
+    lb = np.where(rng.random(n) < 0.7, -rng.random(n), -np.inf)
+    ub = np.where(rng.random(n) < 0.7, rng.random(n), np.inf)
+    return QP(P, c, None, None, lb, ub), rng, draw(st.floats(-12, -5))
+
+
+@settings(max_examples=300, deadline=None)
+@given(box_qps())
+def test_refine_box_equals_the_numpy_rounds(case):
+    qp, rng, noise = case
+    try:
+        exact = DaqpBackend().solve(qp)
+    except QPError:
+        return
+    x0 = exact + rng.normal(size=qp.n) * 10 ** noise
+    a, ok_a = refine(qp, x0)
+    b, ok_b = refine(qp, x0, native=False)
+    assert ok_a == ok_b
+    if ok_a:
+        assert np.abs(a - b).max() <= 1e-9 * (1.0 + np.abs(b).max())
+        assert np.all(a >= qp.lb) and np.all(a <= qp.ub)
+    else:
+        np.testing.assert_array_equal(a, x0)
+
+
+def test_the_kernel_refuses_arrays_it_cannot_read():
+    x = np.zeros(3)
+    P, c, lb, ub = np.eye(3), np.ones(3), -np.ones(3), np.ones(3)
+    assert kernel.refine_box(P, c, lb, ub, np.zeros(3), 1e-9, x) == 1
+    with pytest.raises(TypeError, match="float64"):
+        kernel.refine_box(P.astype(np.float32), c, lb, ub, np.zeros(3), 1e-9, x)
+    with pytest.raises(ValueError, match="agree in size"):
+        kernel.refine_box(P, c[:2], lb, ub, np.zeros(3), 1e-9, x)
+    with pytest.raises(ValueError):  # read-only output
+        x.flags.writeable = False
+        kernel.refine_box(P, c, lb, ub, np.zeros(3), 1e-9, x)
+    robot = load_robot("go1")
+    b = QPBuilder(robot, _tasks(robot, np.random.default_rng(1)), [JointPositionLimit(robot)])
+    c0 = Configuration(robot, robot.q_stand)
+    b.fill(c0)
+    with pytest.raises(TypeError, match="1-D float64"):
+        b._kernel.fill(np.zeros(robot.nq, dtype=np.float32))
+    with pytest.raises(ValueError, match="shorter"):
+        b._kernel.fill(np.zeros(3))
