@@ -211,7 +211,7 @@ def test_the_kernel_refuses_arrays_it_cannot_read():
     b = QPBuilder(robot, _tasks(robot, np.random.default_rng(1)), [JointPositionLimit(robot)])
     c0 = Configuration(robot, robot.q_stand)
     b.fill(c0)
-    with pytest.raises(TypeError, match="1-D float64"):
+    with pytest.raises(TypeError, match="q must be a 1-D float64"):
         b._kernel.fill(np.zeros(robot.nq, dtype=np.float32))
     with pytest.raises(ValueError, match="shorter"):
         b._kernel.fill(np.zeros(3))

@@ -11,6 +11,11 @@ Lockstep as the node runs it: per 2 ms control tick one ``command`` and one ``st
 - MuJoCo Menagerie's Go1 (its own servos, soft feet, elliptic cones) as the anchor: a model made by
   others for the same robot, in the same run.
 
+Then the walking controller in physics (``walking_rows``): 15 closed-loop lockstep runs on both Go1
+models, judged on the velocity achieved over the last 5 s; a straight walk on the URDF's model on
+flat ground is also judged on its sideways drift, as the median over its start and four starts set
+down 1–10 nm higher (single runs are a draw: nanometres at the first touch-down change the path).
+
 Speed = simulated time / CPU time of this thread (what one core achieves; time the machine spends
 elsewhere does not count); the wall-clock figure of the target row is printed next to it.
 """
@@ -106,6 +111,7 @@ WALKS = [
     ("trot vx 0.3 m/s, 4 cm bumps", "own", "bumps:0.04", "trot", (0.3, 0.0, 0.0), 8.0, 0.20),
 ]
 DRIFT_PER_5M = 0.05   # m
+START_OFFSETS = (1e-9, 2e-9, 5e-9, 1e-8)  # m: the other starts of a judged drift (the robot set down higher)
 PUSH = (2.0, 0.0, 30.0, 0.0, 0.1)  # at t = 2 s, 30 N along +y for 0.1 s
 PUSH_RECOVERY = 2.0   # s
 BACK_ON_PLAN = 0.025  # m: "back on the plan" = within half the plan's re-anchoring bound (5 cm) of it
@@ -123,8 +129,9 @@ def _simulation(model: str, terrain: str):
     return Simulation.for_robot("go1", terrain)
 
 
-def walk(spec, closed_loop: bool = True, motors: str = "pd", push=None):
-    """One scenario in lockstep: returns the log's summary (and its velocity trace for the plot)."""
+def walk(spec, closed_loop: bool = True, motors: str = "pd", push=None, start_dz: float = 0.0):
+    """One scenario in lockstep: returns the log's summary (and its velocity trace for the plot).
+    ``start_dz``: the robot set down that much higher (m), a perturbation of the start."""
     from wbik.core import load_robot
     from wbik.core.walking import BaseCommand, WalkingController, WalkingOptions, terrain_from_spec
     from wbik.sim import Push
@@ -139,6 +146,10 @@ def walk(spec, closed_loop: bool = True, motors: str = "pd", push=None):
         t, fx, fy, fz, d = push
         sim.add_push(Push(t, (fx, fy, fz), d))
     run = Lockstep(ctl, sim, closed_loop=closed_loop, motors=motors)
+    if start_dz:
+        q = ctl.q.copy()
+        q[2] += start_dz
+        sim.reset(q)
     cmd = BaseCommand(vx=vx, vy=vy, wz=wz, gait=gait)
     c0 = time.thread_time()
     log = run.run(seconds, cmd)
@@ -184,9 +195,20 @@ def walking_rows(args) -> list[dict]:
     jobs.append((push_spec, True, "pd", PUSH))
     if args.quick:
         jobs = [j for j in jobs if j[0][1] == "own" and j[0][0].startswith("trot vx 0.3")] + [jobs[-1]]
-    args.progress(f"walking in physics: {len(jobs)} lockstep runs on 2 processes")
+    # The drift of a straight walk is judged on several starts: nanometres of difference in where the feet
+    # first touch the ground send the trot along another path (0.002–0.085 m per 5 m at vx 0.5).
+    offsets = START_OFFSETS[:2] if args.quick else START_OFFSETS
+    starts = [(s, dz) for s, closed, _m, push in jobs if closed and push is None and _judged_drift(s)
+              for dz in offsets]
+    nm = ", ".join(f"{dz * 1e9:g}" for dz in offsets)
+    args.progress(f"walking in physics: {len(jobs) + len(starts)} lockstep runs on 2 processes "
+                  f"({len(starts)} of them from starts raised by {nm} nm)")
     with ProcessPoolExecutor(max_workers=2) as pool:
-        results = list(pool.map(_walk_job, jobs))
+        results = list(pool.map(_walk_job, jobs + [(s, True, "pd", None, dz) for s, dz in starts]))
+    results, perturbed = results[:len(jobs)], results[len(jobs):]
+    drifts: dict[str, list[float]] = {}
+    for (s, _dz), r in zip(starts, perturbed):
+        drifts.setdefault(s[0], []).append(r["drift_per_5m"] if r["fell"] is None else float("inf"))
     traces = []
     for (spec, closed, _motors, push), r in zip(jobs, results):
         name, model, *_ = spec
@@ -218,11 +240,13 @@ def walking_rows(args) -> list[dict]:
         err = _error(r)
         ok = abs(err) <= tol
         straight = bool(cmd[0] or cmd[1]) and not cmd[2]
-        judged_drift = straight and model == "own" and spec[2] == "flat"
+        judged_drift = _judged_drift(spec)
+        all_drifts = [r["drift_per_5m"], *drifts.get(name, [])] if judged_drift else []
         if judged_drift:
             yaw_ok = abs(r["achieved"][2]) <= 0.1 * max(abs(cmd[0]), abs(cmd[1]))  # rad/s against m/s: "little turning"
-            ok = ok and r["drift_per_5m"] <= DRIFT_PER_5M and yaw_ok
-        extra = f", drift <= {DRIFT_PER_5M:g} m / 5 m, |wz| small" if judged_drift else ""
+            ok = ok and float(np.median(all_drifts)) <= DRIFT_PER_5M and yaw_ok
+        extra = (f", median drift of {len(all_drifts)} starts <= {DRIFT_PER_5M:g} m / 5 m, |wz| small"
+                 if judged_drift else "")
         target = f"within {tol:.0%}{extra}, no fall"
         rows.append({"section": "physics", "metric": f"{label}: velocity error (last 5 s)",
                      "value": 100 * err, "unit": "%",
@@ -230,6 +254,12 @@ def walking_rows(args) -> list[dict]:
         if straight:
             rows.append({"section": "physics", "metric": f"{label}: sideways drift per 5 m travelled",
                          "value": r["drift_per_5m"], "unit": "m"})
+            if len(all_drifts) > 1:
+                rows.append({"section": "physics",
+                             "metric": f"{label}: sideways drift per 5 m, median of {len(all_drifts)} starts "
+                                       f"(range {min(all_drifts):.3f}–{max(all_drifts):.3f} m)",
+                             "value": float(np.median(all_drifts)), "unit": "m",
+                             "anchor": {"name": "this start", "value": r["drift_per_5m"]}})
             rows.append({"section": "physics", "metric": f"{label}: yaw rate (last 5 s)",
                          "value": r["achieved"][2], "unit": "rad/s"})
         rows.append({"section": "physics", "metric": f"{label}: estimator velocity error rms",
@@ -252,6 +282,12 @@ _MODEL_NAMES = {"own": "own Go1 model", "menagerie": "Menagerie Go1",
 
 def _walk_job(job):
     return walk(*job)
+
+
+def _judged_drift(spec) -> bool:
+    """A straight walk on the URDF's model on flat ground: its sideways drift is a target."""
+    _name, model, terrain, _gait, (vx, vy, wz), *_ = spec
+    return model == "own" and terrain == "flat" and bool(vx or vy) and not wz
 
 
 def _plot(path: Path, traces) -> None:

@@ -5,24 +5,30 @@ buffers: the rows of the frame and posture tasks, the cost matrix M = (w·Je)ᵀ
 solve of the unconstrained step, each one call from Python. It computes what the numpy path computes
 (the frame rows to the bit; M and the step to rounding, M being summed in another order), so a
 builder uses it when it is built and falls back to numpy when it is not: ``AVAILABLE`` says which,
-``WHY_NOT`` why not.
+``WHY_NOT`` why not. ``WBIK_KERNEL=0`` in the environment switches it off.
 """
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
 from scipy.linalg import cython_lapack
 
-try:
-    from . import _step  # type: ignore[attr-defined]
-except ImportError as exc:  # built when the package is installed (pyproject.toml: ext-modules)
-    _step = None
-    WHY_NOT = f"the compiled kernel is not built ({exc}); run `make .venv/.installed` or `pip install -e .`"
+_step: Any
+if os.environ.get("WBIK_KERNEL", "1") == "0":  # the numpy path everywhere, to compare or to rule the kernel out
+    _step, WHY_NOT = None, "the compiled kernel is switched off (WBIK_KERNEL=0)"
 else:
-    WHY_NOT = ""
+    try:
+        from . import _step  # type: ignore[attr-defined, unused-ignore]  # (absent when not built)
+    except ImportError as exc:  # built when the package is installed (pyproject.toml: ext-modules)
+        _step = None
+        WHY_NOT = f"the compiled kernel is not built ({exc}); run `make .venv/.installed` or `pip install -e .`"
+    else:
+        WHY_NOT = ""
 
 AVAILABLE = _step is not None
 _DPOSV = cython_lapack.__pyx_capi__["dposv"]  # LAPACK's Cholesky solve, as scipy links it

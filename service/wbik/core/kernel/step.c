@@ -107,7 +107,25 @@ static void Kernel_dealloc(Kernel *k) {
     Py_TYPE(k)->tp_free((PyObject *)k);
 }
 
-/* A view of `obj` (float64, 1-D or 2-D, writable when asked), its buffer held by the kernel. */
+/* A strided 1-D or 2-D float64 view of obj, its buffer in *b (released by the caller), or -1. */
+static int view_of(PyObject *obj, Py_buffer *b, int ndim, int writable, View *v, const char *what) {
+    int flags = PyBUF_STRIDES | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
+    if (PyObject_GetBuffer(obj, b, flags) < 0) return -1;
+    if (b->itemsize != 8 || !b->format || strcmp(b->format, "d") != 0 || b->ndim != ndim || b->strides[0] % 8 ||
+        (ndim > 1 && b->strides[1] % 8)) {
+        PyBuffer_Release(b);
+        PyErr_Format(PyExc_TypeError, "kernel: %s must be a %d-D float64 array", what, ndim);
+        return -1;
+    }
+    v->p = (double *)b->buf;
+    v->n0 = b->shape[0];
+    v->n1 = ndim > 1 ? b->shape[1] : 1;
+    v->s0 = b->strides[0] / 8;
+    v->s1 = ndim > 1 ? b->strides[1] / 8 : 0;
+    return 0;
+}
+
+/* view_of, the buffer held by the kernel until it is freed. */
 static int take(Kernel *k, PyObject *obj, int ndim, int writable, View *v, const char *what) {
     if (k->nbufs == k->capbufs) {
         int cap = k->capbufs ? 2 * k->capbufs : 16;
@@ -116,25 +134,8 @@ static int take(Kernel *k, PyObject *obj, int ndim, int writable, View *v, const
         k->bufs = b;
         k->capbufs = cap;
     }
-    Py_buffer *b = &k->bufs[k->nbufs];
-    int flags = PyBUF_STRIDES | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
-    if (PyObject_GetBuffer(obj, b, flags) < 0) return -1;
+    if (view_of(obj, &k->bufs[k->nbufs], ndim, writable, v, what) < 0) return -1;
     k->nbufs++;
-    if (b->itemsize != 8 || !b->format || strcmp(b->format, "d") != 0 || b->ndim != ndim) {
-        PyErr_Format(PyExc_TypeError, "kernel: %s must be a %d-D float64 array", what, ndim);
-        return -1;
-    }
-    for (int i = 0; i < ndim; i++) {
-        if (b->strides[i] % 8) {
-            PyErr_Format(PyExc_TypeError, "kernel: %s is not aligned to its elements", what);
-            return -1;
-        }
-    }
-    v->p = (double *)b->buf;
-    v->n0 = b->shape[0];
-    v->n1 = ndim > 1 ? b->shape[1] : 1;
-    v->s0 = b->strides[0] / 8;
-    v->s1 = ndim > 1 ? b->strides[1] / 8 : 0;
     return 0;
 }
 
@@ -309,15 +310,11 @@ static int Kernel_init(Kernel *k, PyObject *args, PyObject *kw) {
 
 /* q's elements and stride, or NULL with an error set (the buffer is released by the caller). */
 static const double *q_view(PyObject *q, Py_buffer *b, Py_ssize_t *qs, Py_ssize_t *nq) {
-    if (PyObject_GetBuffer(q, b, PyBUF_STRIDES | PyBUF_FORMAT) < 0) return NULL;
-    if (b->itemsize != 8 || !b->format || strcmp(b->format, "d") != 0 || b->ndim != 1 || b->strides[0] % 8) {
-        PyBuffer_Release(b);
-        PyErr_SetString(PyExc_TypeError, "kernel: q must be a 1-D float64 array");
-        return NULL;
-    }
-    *qs = b->strides[0] / 8;
-    *nq = b->shape[0];
-    return (const double *)b->buf;
+    View v;
+    if (view_of(q, b, 1, 0, &v, "q") < 0) return NULL;
+    *qs = v.s0;
+    *nq = v.n0;
+    return v.p;
 }
 
 static int boxes_fit(const Kernel *k, Py_ssize_t nq) {
@@ -466,24 +463,6 @@ static PyObject *Kernel_solve(Kernel *k, PyObject *q) {
     }
     PyBuffer_Release(&b);
     return PyLong_FromLong(info);
-}
-
-/* A strided 1-D or 2-D float64 view of obj, its buffer in *b (released by the caller), or -1. */
-static int view_of(PyObject *obj, Py_buffer *b, int ndim, int writable, View *v, const char *what) {
-    int flags = PyBUF_STRIDES | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
-    if (PyObject_GetBuffer(obj, b, flags) < 0) return -1;
-    if (b->itemsize != 8 || !b->format || strcmp(b->format, "d") != 0 || b->ndim != ndim || b->strides[0] % 8 ||
-        (ndim > 1 && b->strides[1] % 8)) {
-        PyBuffer_Release(b);
-        PyErr_Format(PyExc_TypeError, "refine_box: %s must be a %d-D float64 array", what, ndim);
-        return -1;
-    }
-    v->p = (double *)b->buf;
-    v->n0 = b->shape[0];
-    v->n1 = ndim > 1 ? b->shape[1] : 1;
-    v->s0 = b->strides[0] / 8;
-    v->s1 = ndim > 1 ? b->strides[1] / 8 : 0;
-    return 0;
 }
 
 #define AT(v, i) ((v).p[(i) * (v).s0])
