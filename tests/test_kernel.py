@@ -215,3 +215,47 @@ def test_the_kernel_refuses_arrays_it_cannot_read():
         b._kernel.fill(np.zeros(robot.nq, dtype=np.float32))
     with pytest.raises(ValueError, match="shorter"):
         b._kernel.fill(np.zeros(3))
+
+
+def test_a_kernel_that_never_initialised_or_failed_to_refuses_every_call():
+    Kernel = kernel._step.Kernel
+    bare = Kernel.__new__(Kernel)
+    for call in (lambda: bare.solve(np.zeros(3)), bare.product, lambda: bare.fill(np.zeros(3)),
+                 lambda: bare.bounds(np.zeros(3))):
+        with pytest.raises(RuntimeError, match="not initialised"):
+            call()
+    robot = load_robot("go1")
+    b = QPBuilder(robot, _tasks(robot, np.random.default_rng(4)), [JointPositionLimit(robot)])
+    b.fill(Configuration(robot, robot.q_stand))
+    k = b._kernel._k
+    with pytest.raises(ValueError):  # a second __init__ with an M of the wrong shape
+        k.__init__(b._kernel._jw, [], [], [], b.Je, b.w, b.WJe, np.zeros((3, 3)), b._kernel.x, b.lb, b.ub, robot.nq)
+    with pytest.raises(RuntimeError, match="not initialised"):
+        k.product()
+
+
+@pytest.mark.parametrize("bad", ["nan lower bound", "nan tolerance", "nan in P", "inf in c"])
+def test_refine_box_confirms_nothing_on_nan_and_agrees_with_numpy(bad):
+    """A NaN anywhere confirms nothing; an infinite c (an infinite tolerance) confirms the box's
+    corner on both paths alike."""
+    n = 4
+    P, c = np.eye(n) * 2.0, np.array([1.0, -1.0, 0.5, 3.0])
+    lb, ub = -np.ones(n) * 0.2, np.ones(n) * 0.2
+    tol = 1e-9
+    if bad == "nan lower bound":
+        lb[0] = np.nan
+    elif bad == "nan tolerance":
+        tol = float("nan")
+    elif bad == "nan in P":
+        P[3, 3] = np.nan
+    else:
+        c[1] = np.inf
+    qp = QP(P, c, None, None, lb, ub)
+    x0 = np.clip(-c / 2.0, lb, ub)
+    a, ok_a = refine(qp, x0, tol)
+    b, ok_b = refine(qp, x0, tol, native=False)
+    assert ok_a == ok_b
+    np.testing.assert_array_equal(a, b)
+    if bad != "inf in c":
+        assert not ok_a
+        np.testing.assert_array_equal(a, x0)

@@ -155,7 +155,7 @@ class QPBuilder:
         self._native = bool(on) and kernel.AVAILABLE
         self._kernel: kernel.StepKernel | None = None
         self._python_fills = self._fills
-        self._python_limits = self.limits
+        self._python_limits = list(self.limits)
 
     # -- weights --------------------------------------------------------------------------------
     def _refresh_weights(self) -> None:

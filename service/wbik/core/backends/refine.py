@@ -83,7 +83,9 @@ def refine(qp: QP, x0: np.ndarray, tol: float = 1e-9, native: bool = True) -> tu
     ``native``: a box-only QP goes through the compiled kernel when it is built."""
     if native and kernel.AVAILABLE and qp.A is None and qp.G is None:
         x = np.empty(qp.n)
-        done = kernel.refine_box(qp.P, qp.c, qp.lb, qp.ub, x0, tol, x)
+        f = np.asarray  # float64 arrays pass as they are
+        done = kernel.refine_box(f(qp.P, float), f(qp.c, float), f(qp.lb, float), f(qp.ub, float), f(x0, float),
+                                 tol, x)
         if done >= 0:  # −1: a reduced P the Cholesky refused; the numpy form has a least-squares fallback
             return (x, True) if done else (x0, False)
     return _refine(qp, x0, tol)

@@ -16,7 +16,6 @@ from typing import Any
 
 import numpy as np
 import pinocchio as pin
-from scipy.linalg import cython_lapack
 
 _step: Any
 if os.environ.get("WBIK_KERNEL", "1") == "0":  # the numpy path everywhere, to compare or to rule the kernel out
@@ -31,7 +30,6 @@ else:
         WHY_NOT = ""
 
 AVAILABLE = _step is not None
-_DPOSV = cython_lapack.__pyx_capi__["dposv"]  # LAPACK's Cholesky solve, as scipy links it
 
 FrameSegment = tuple[np.ndarray, np.ndarray, list[int], np.ndarray, np.ndarray]
 PostureSegment = tuple[list[int], np.ndarray, np.ndarray]
@@ -55,7 +53,7 @@ def refine_box(P: np.ndarray, c: np.ndarray, lb: np.ndarray, ub: np.ndarray, x0:
     1 confirmed, 0 not confirmed, −1 a reduced P was not positive definite (use the numpy form)."""
     if _step is None:
         raise RuntimeError(WHY_NOT)
-    done: int = _step.refine_box(P, c, lb, ub, x0, float(tol), x, _DPOSV)
+    done: int = _step.refine_box(P, c, lb, ub, x0, float(tol), x)
     return done
 
 
@@ -76,7 +74,7 @@ class StepKernel:
         self.x = np.zeros(Je.shape[1] - 1)
         self._jw = data.J  # a view of pinocchio's world joint Jacobians, updated in place
         self._k = _step.Kernel(self._jw, list(frames), list(postures), list(boxes), Je, w, WJe, M, self.x, lb, ub,
-                               int(nq), _DPOSV)
+                               int(nq))
         self.fill = self._k.fill        # fill(q): every segment's rows, then the product
         self.rows = self._k.rows        # rows(q): the segments' rows only (gains and feedforward come next)
         self.product = self._k.product  # product(): WJe and M

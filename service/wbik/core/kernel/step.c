@@ -16,7 +16,7 @@
  *   box segment:     a joint position limit's box on the step, lb_v = max(lb_v, min(q_min − q_j, 0)),
  *                    ub_v = min(ub_v, max(q_max − q_j, 0)), and whether q_j + Δq_j stays within
  *                    [q_min, q_max] (|q_j + Δq_j − mid| − half ≤ 0);
- *   solve:           x = P⁻¹ (−c) by LAPACK's dposv (scipy's, handed over as a capsule), P and −c
+ *   solve:           x = P⁻¹ (−c) by LAPACK's dposv (scipy's, from its cython_lapack capsule), P and −c
  *                    being M's leading nv × nv block and its last column, then the box segments'
  *                    check of x.
  *
@@ -74,8 +74,10 @@ typedef struct {
     int m, n;             /* Je, WJe: m × n (C order, n = nv + 1); M: n × n */
     double *A;            /* dposv's scratch: nv × nv */
     int *nz;              /* the non-zero columns of one weighted row */
-    dposv_t dposv;
+    int ready;            /* set by a successful __init__ only */
 } Kernel;
+
+static dposv_t g_dposv;   /* LAPACK's dposv as scipy links it, found when the module is imported */
 
 static void kernel_free(Kernel *k) {
     for (int i = 0; i < k->nbufs; i++) PyBuffer_Release(&k->bufs[i]);
@@ -100,6 +102,10 @@ static void kernel_free(Kernel *k) {
     k->A = NULL;
     k->nz = NULL;
     k->nframes = k->npostures = 0;
+    k->Jw = NULL;
+    k->Je = k->w = k->WJe = k->M = k->x = k->lb = k->ub = NULL;
+    k->nv = k->m = k->n = 0;
+    k->ready = 0;
 }
 
 static void Kernel_dealloc(Kernel *k) {
@@ -173,17 +179,17 @@ static int *int_list(PyObject *seq, int *n, int bound, const char *what) {
     return out;
 }
 
-/* Kernel(Jw, frames, postures, boxes, Je, w, WJe, M, x, lb, ub, nq, dposv)
+/* Kernel(Jw, frames, postures, boxes, Je, w, WJe, M, x, lb, ub, nq)
  *   frames:   [(translation (3,), target (3,), support columns, J view (6, nv), e view (6,)), ...]
  *   postures: [(q indices, ref (n,), e view (n,)), ...]
  *   boxes:    [(q indices, v indices, q_min (n,), q_max (n,), mid (n,), half (n,)), ...] */
 static int Kernel_init(Kernel *k, PyObject *args, PyObject *kw) {
-    PyObject *Jw, *frames, *postures, *boxes, *Je, *w, *WJe, *M, *x, *lb, *ub, *capsule;
+    PyObject *Jw, *frames, *postures, *boxes, *Je, *w, *WJe, *M, *x, *lb, *ub;
     int nq;
     (void)kw;
     kernel_free(k);
-    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOiO", &Jw, &frames, &postures, &boxes, &Je, &w, &WJe, &M, &x, &lb, &ub,
-                          &nq, &capsule))
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOi", &Jw, &frames, &postures, &boxes, &Je, &w, &WJe, &M, &x, &lb, &ub,
+                          &nq))
         return -1;
     View vj;
     if (take(k, Jw, 2, 0, &vj, "Jw") < 0) return -1;
@@ -209,12 +215,6 @@ static int Kernel_init(Kernel *k, PyObject *args, PyObject *kw) {
     if (take_contiguous(k, lb, 1, nv, 1, &k->lb, "lb") < 0) return -1;
     if (take_contiguous(k, ub, 1, nv, 1, &k->ub, "ub") < 0) return -1;
 
-    if (!PyCapsule_IsValid(capsule, PyCapsule_GetName(capsule))) {
-        PyErr_SetString(PyExc_TypeError, "kernel: dposv must be scipy.linalg.cython_lapack's capsule");
-        return -1;
-    }
-    k->dposv = (dposv_t)PyCapsule_GetPointer(capsule, PyCapsule_GetName(capsule));
-    if (!k->dposv) return -1;
     k->A = PyMem_Malloc((size_t)nv * nv * sizeof(double));
     k->nz = PyMem_Malloc((size_t)k->n * sizeof(int));
     if (!k->A || !k->nz) { PyErr_NoMemory(); return -1; }
@@ -305,6 +305,13 @@ static int Kernel_init(Kernel *k, PyObject *args, PyObject *kw) {
         s->half = v[3].p;
     }
     Py_DECREF(bb);
+    k->ready = 1;
+    return 0;
+}
+
+static int ready(const Kernel *k) {
+    if (k->ready) return 1;
+    PyErr_SetString(PyExc_RuntimeError, "kernel: not initialised (its __init__ failed or never ran)");
     return 0;
 }
 
@@ -333,6 +340,7 @@ static double np_max(double a, double b) { return a != a ? a : (b != b ? b : (a 
 
 /* bounds(q): lb = −inf, ub = +inf, then every box segment intersected in. */
 static PyObject *Kernel_bounds(Kernel *k, PyObject *q) {
+    if (!ready(k)) return NULL;
     Py_buffer b;
     Py_ssize_t qs, nq;
     const double *qp = q_view(q, &b, &qs, &nq);
@@ -422,18 +430,19 @@ static void product(Kernel *k) {
 }
 
 static PyObject *Kernel_rows(Kernel *k, PyObject *q) {
-    if (rows(k, q) < 0) return NULL;
+    if (!ready(k) || rows(k, q) < 0) return NULL;
     Py_RETURN_NONE;
 }
 
 static PyObject *Kernel_product(Kernel *k, PyObject *unused) {
     (void)unused;
+    if (!ready(k)) return NULL;
     product(k);
     Py_RETURN_NONE;
 }
 
 static PyObject *Kernel_fill(Kernel *k, PyObject *q) {
-    if (rows(k, q) < 0) return NULL;
+    if (!ready(k) || rows(k, q) < 0) return NULL;
     product(k);
     Py_RETURN_NONE;
 }
@@ -441,6 +450,7 @@ static PyObject *Kernel_fill(Kernel *k, PyObject *q) {
 /* solve(q): x = P⁻¹(−c), then the box segments' check of q ⊕ x. Returns dposv's info (> 0: P is
  * not positive definite), −1 when a box segment does not admit x, 0 when x is solved and admitted. */
 static PyObject *Kernel_solve(Kernel *k, PyObject *q) {
+    if (!ready(k)) return NULL;
     Py_buffer b;
     Py_ssize_t qs, nq;
     const double *qp = q_view(q, &b, &qs, &nq);
@@ -452,7 +462,7 @@ static PyObject *Kernel_solve(Kernel *k, PyObject *q) {
         memcpy(k->A + (size_t)i * nv, k->M + (size_t)i * n, (size_t)nv * sizeof(double));
         k->x[i] = k->M[(size_t)i * n + nv];
     }
-    k->dposv(&uplo, &nv, &one, k->A, &nv, k->x, &nv, &info);
+    g_dposv(&uplo, &nv, &one, k->A, &nv, k->x, &nv, &info);
     for (int g = 0; info == 0 && g < k->nboxes; g++) {
         const BoxSeg *s = &k->boxes[g];
         for (int i = 0; i < s->n; i++) {
@@ -471,8 +481,8 @@ static PyObject *Kernel_solve(Kernel *k, PyObject *q) {
 /* The rounds of refine.refine on a box-only QP, from the active set of x0 (see refine.py).
  * Returns 1 (x confirmed: the box-clipped minimiser), 0 (not confirmed), -1 (a reduced P was not
  * positive definite: the caller's numpy form takes over, with its least-squares fallback). */
-static int refine_rounds(View P, View c, View lb, View ub, View x0, double tol, View x, dposv_t dposv, double *work,
-                         char *lower, char *upper) {
+static int refine_rounds(View P, View c, View lb, View ub, View x0, double tol, View x, double *work, char *lower,
+                         char *upper) {
     const int n = (int)c.n0;
     double scale = 0.0;
     for (int i = 0; i < n; i++) {
@@ -482,6 +492,7 @@ static int refine_rounds(View P, View c, View lb, View ub, View x0, double tol, 
     scale += 1.0;
     const double ptol = tol * scale;
     const double atol = np_max(1e-7 * scale, 10 * ptol);
+    if (!(ptol == ptol)) return 0;                 /* a NaN tolerance confirms nothing */
     for (int i = 0; i < n; i++) {
         const double l = AT(lb, i), u = AT(ub, i), v = AT(x0, i);
         lower[i] = (l - l == 0.0) && (v <= l + atol);   /* l − l == 0: l is finite */
@@ -506,7 +517,7 @@ static int refine_rounds(View P, View c, View lb, View ub, View x0, double tol, 
             }
             int one = 1, info = 0, nn = nf;
             char uplo = 'U';
-            dposv(&uplo, &nn, &one, Pf, &nn, rhs, &nn, &info);
+            g_dposv(&uplo, &nn, &one, Pf, &nn, rhs, &nn, &info);
             if (info != 0) return -1;
             for (int a = 0; a < nf; a++) xx[fr[a]] = rhs[a];
         }
@@ -525,9 +536,11 @@ static int refine_rounds(View P, View c, View lb, View ub, View x0, double tol, 
                 const int fixed = lower[i] || upper[i];
                 if (!fixed) {
                     const double v = pass == 0 ? AT(lb, i) - xx[i] : xx[i] - AT(ub, i);
+                    if (v != v) return 0;          /* a NaN bound: not confirmed (numpy's max would be NaN) */
                     if (v > wp) { wp = v; wp_i = i; wp_up = pass; }
                 } else if (pass == 0 ? lower[i] : upper[i]) {
                     const double d = pass == 0 ? -g[i] : g[i];
+                    if (d != d) return 0;
                     if (d > wd) { wd = d; wd_i = i; wd_up = pass; }
                 }
             }
@@ -536,21 +549,23 @@ static int refine_rounds(View P, View c, View lb, View ub, View x0, double tol, 
             for (int i = 0; i < n; i++) AT(x, i) = np_min(np_max(xx[i], AT(lb, i)), AT(ub, i));
             return 1;
         }
-        if (wp > ptol) {
+        if (wp > ptol && wp_i >= 0) {
             if (wp_up) upper[wp_i] = 1; else lower[wp_i] = 1;
-        } else {
+        } else if (wd_i >= 0) {
             if (wd_up) upper[wd_i] = 0; else lower[wd_i] = 0;
+        } else {
+            return 0;
         }
     }
     return 0;
 }
 
-/* refine_box(P, c, lb, ub, x0, tol, x, dposv) -> 1 / 0 / -1 (see refine_rounds) */
+/* refine_box(P, c, lb, ub, x0, tol, x) -> 1 / 0 / -1 (see refine_rounds) */
 static PyObject *refine_box(PyObject *self, PyObject *args) {
     (void)self;
-    PyObject *o[7], *capsule;
+    PyObject *o[7];
     double tol;
-    if (!PyArg_ParseTuple(args, "OOOOOdOO", &o[0], &o[1], &o[2], &o[3], &o[4], &tol, &o[6], &capsule)) return NULL;
+    if (!PyArg_ParseTuple(args, "OOOOOdO", &o[0], &o[1], &o[2], &o[3], &o[4], &tol, &o[6])) return NULL;
     static const char *names[7] = {"P", "c", "lb", "ub", "x0", "", "x"};
     Py_buffer b[7];
     View v[7];
@@ -565,11 +580,6 @@ static PyObject *refine_box(PyObject *self, PyObject *args) {
         PyErr_SetString(PyExc_ValueError, "refine_box: P, c, lb, ub, x0 and x must agree in size");
         goto done;
     }
-    if (!PyCapsule_IsValid(capsule, PyCapsule_GetName(capsule))) {
-        PyErr_SetString(PyExc_TypeError, "refine_box: dposv must be scipy.linalg.cython_lapack's capsule");
-        goto done;
-    }
-    dposv_t dposv = (dposv_t)PyCapsule_GetPointer(capsule, PyCapsule_GetName(capsule));
     double *work = PyMem_Malloc(((size_t)n * n + 4 * (size_t)n + 1) * sizeof(double));
     char *flags = PyMem_Malloc(2 * (size_t)n + 1);
     if (!work || !flags) {
@@ -578,7 +588,7 @@ static PyObject *refine_box(PyObject *self, PyObject *args) {
         PyErr_NoMemory();
         goto done;
     }
-    result = refine_rounds(v[0], v[1], v[2], v[3], v[4], tol, v[6], dposv, work, flags, flags + n);
+    result = refine_rounds(v[0], v[1], v[2], v[3], v[4], tol, v[6], work, flags, flags + n);
     PyMem_Free(work);
     PyMem_Free(flags);
 done:
@@ -589,7 +599,7 @@ done:
 }
 
 static PyMethodDef module_methods[] = {
-    {"refine_box", refine_box, METH_VARARGS, "refine_box(P, c, lb, ub, x0, tol, x, dposv) -> 1 confirmed, 0 not, -1 "
+    {"refine_box", refine_box, METH_VARARGS, "refine_box(P, c, lb, ub, x0, tol, x) -> 1 confirmed, 0 not, -1 "
      "a reduced P not positive definite"},
     {NULL, NULL, 0, NULL},
 };
@@ -619,7 +629,31 @@ static struct PyModuleDef module = {
     PyModuleDef_HEAD_INIT, "_step", "The compiled part of one IK step (see step.c).", -1, module_methods, NULL, NULL, NULL, NULL,
 };
 
+/* scipy.linalg.cython_lapack's dposv, checked by its signature (the capsule's name). */
+static int find_dposv(void) {
+    PyObject *mod = PyImport_ImportModule("scipy.linalg.cython_lapack");
+    if (!mod) return -1;
+    PyObject *capi = PyObject_GetAttrString(mod, "__pyx_capi__");
+    Py_DECREF(mod);
+    if (!capi) return -1;
+    PyObject *cap = PyMapping_GetItemString(capi, "dposv");
+    Py_DECREF(capi);
+    if (!cap) return -1;
+    const char *name = PyCapsule_GetName(cap);
+    static const char *want = "void (char *, int *, int *, __pyx_t_5scipy_6linalg_13cython_lapack_d *, int *, "
+                              "__pyx_t_5scipy_6linalg_13cython_lapack_d *, int *, int *)";
+    if (!name || strcmp(name, want) != 0) {
+        Py_DECREF(cap);
+        PyErr_Format(PyExc_ImportError, "kernel: scipy's dposv has an unexpected signature (%s)", name ? name : "?");
+        return -1;
+    }
+    g_dposv = (dposv_t)PyCapsule_GetPointer(cap, name);
+    Py_DECREF(cap);   /* the module keeps scipy's lapack loaded */
+    return g_dposv ? 0 : -1;
+}
+
 PyMODINIT_FUNC PyInit__step(void) {
+    if (find_dposv() < 0) return NULL;
     if (PyType_Ready(&KernelType) < 0) return NULL;
     PyObject *m = PyModule_Create(&module);
     if (!m) return NULL;

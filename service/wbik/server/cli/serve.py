@@ -423,8 +423,8 @@ def cmd_serve(args) -> int:
           f"{describe_zenoh(zenoh_opts, routers)}; log {sup.log_path or 'off'}"
           + (f"; solve worker on {solve_where}" if solve_where else ""), flush=True)
     if not kernel.AVAILABLE:
-        print(f"wbik: warning: {kernel.WHY_NOT}; the IK step takes its numpy path (the same answers, about twice "
-              "as slow)", flush=True)
+        print(f"wbik: warning: {kernel.WHY_NOT}; the IK step takes its numpy path (the same answers to rounding, "
+              "about twice as slow)", flush=True)
     if stream_off:
         print(stream_off, flush=True)
     if opts.stream is not None:
