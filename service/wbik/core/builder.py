@@ -32,7 +32,7 @@ conditions hold with zero multipliers and Δq* *is* the QP's solution: no solver
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -45,6 +45,8 @@ from .qp import QP
 from .robot import Robot
 from .tasks import Task
 from .tasks.task import RowFiller
+
+_Fill = tuple[Callable[[Configuration, np.ndarray, np.ndarray], None], np.ndarray, np.ndarray]  # fill, J, e
 
 
 def _groups(tasks: Sequence[Task], robot: Robot, own_fillers: bool = True) -> list[RowFiller[Any]]:
@@ -138,7 +140,7 @@ class QPBuilder:
         self._weights_version = -1
         self.config: Configuration | None = None
         # what fill() runs, bound once: the fillers and views, the weight column, M's left factor
-        self._fills = [(f.fill, Jv, ev) for f, Jv, ev in self._views]
+        self._fills: list[_Fill] = [(f.fill, Jv, ev) for f, Jv, ev in self._views]
         self._fills += [(f.fill, Av, bv) for f, Av, bv in self._hard_views]
         self._wcol = self.w[:, None]
         self._WJeT = self.WJe.T
@@ -185,18 +187,18 @@ class QPBuilder:
         rest (hard rows, kinds without segments, the orientation errors) stays with Python."""
         frames: list[kernel.FrameSegment] = []
         postures: list[kernel.PostureSegment] = []
-        fills = []
+        fills: list[_Fill] = []
         for f, Jv, ev in self._views:
-            native = getattr(f, "native_segments", None)
-            rest = native(config.data, Jv, ev, frames, postures) if native is not None else f.fill
+            rest = f.native_segments(config.data, Jv, ev, frames, postures)
             if rest is not None:
                 fills.append((rest, Jv, ev))
         fills += [(f.fill, Av, bv) for f, Av, bv in self._hard_views]
-        boxes = [lim.native_box() for lim in self.limits if hasattr(lim, "native_box")]
+        held = [(lim, lim.native_box()) for lim in self.limits]
+        boxes = [box for _, box in held if box is not None]
         self._kernel = kernel.StepKernel(config.data, self.robot.nq, frames, postures, boxes, self.Je, self.w,
                                          self.WJe, self.M, self.lb, self.ub)
         self._python_fills = fills
-        self._python_limits = [lim for lim in self.limits if not hasattr(lim, "native_box")]
+        self._python_limits = [lim for lim, box in held if box is None]
 
     def fill(self, config: Configuration) -> None:
         """Rows of every task and P, c at ``config`` (its kinematics already computed)."""

@@ -42,6 +42,11 @@ class Limit:
             G[:] = rows[0]
             h[:] = rows[1]
 
+    def native_box(self) -> tuple[list[int], list[int], np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+        """This limit as a box segment of the compiled kernel (see :mod:`wbik.core.kernel`), or None:
+        Python fills its bounds and checks its steps (the default)."""
+        return None
+
     def admits(self, config: Configuration, dq: np.ndarray) -> bool:
         """Whether the step ``dq`` satisfies this limit."""
         lb, ub = self.bounds(config)

@@ -21,7 +21,7 @@ rows together (all frame tasks from one pinocchio pass) while any other task fil
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any, Generic, TypeVar
 
 import numpy as np
@@ -71,6 +71,13 @@ class RowFiller(Generic[TaskT]):
         if not self.tasks:
             return np.zeros(0)
         return np.concatenate([np.broadcast_to(t.weight, (d,)) for t, d in zip(self.tasks, self.dims)])
+
+    def native_segments(self, data: Any, J: np.ndarray, e: np.ndarray, frames: list[Any],
+                        postures: list[Any]) -> Callable[[Configuration, np.ndarray, np.ndarray], None] | None:
+        """Hand what the compiled kernel can fill to it (append to ``frames`` / ``postures``, see
+        :mod:`wbik.core.kernel`) and return what Python still fills (None: nothing). By default the
+        kernel takes nothing and Python fills every row."""
+        return self.fill
 
     def shape(self, e: np.ndarray) -> None:
         """e ← gain·e + feedforward for the tasks that have a gain or a feedforward."""
