@@ -13,6 +13,7 @@ from wbik.core import load_robot
 
 from wbik_client import protocol as keyexprs
 
+from .cpu_latency import CpuLatency
 from .mcaplog import McapLog, default_log_path
 from .mcaplog.process import LogProcess
 from .mcaplog.recovery import RecoveryReport, recover_directory, rescue
@@ -58,6 +59,8 @@ class AppOptions:
     # wbik serve: the CPUs of each worker process and the real-time priority of its loop (placement.py)
     solve_placement: Placement = field(default_factory=Placement)
     stream_placement: Placement = field(default_factory=Placement)
+    # the CPU wake-up latency (µs) each worker asks of Linux while it is busy (cpu_latency.py); None: none asked
+    cpu_latency_us: int | None = None
 
 
 def _workspace(spec):
@@ -80,6 +83,7 @@ class ServiceApp:
         self.mcap: McapLog | LogProcess | None = None
         self.service: IKService | None = None
         self.stream: StreamService | None = None
+        self.cpu_latency: CpuLatency | None = None
         self.recovered: list[RecoveryReport] = []
         self._closed = False
         try:
@@ -113,11 +117,15 @@ class ServiceApp:
                 if options.log_visuals:
                     VisualChannels(self.robot, self.mcap, prefix=prefix, max_rate=options.log_visual_rate,
                                    walk_rate=options.log_walk_visual_rate)
+        # one request for the process: the solve worker and the loop both touch it
+        self.cpu_latency = CpuLatency(options.cpu_latency_us) if options.cpu_latency_us is not None else None
         self.service = IKService(self.session, self.robot, self.mcap, namespace=options.namespace,
-                                 workspace=_workspace(options.workspace), busy_poll_s=options.busy_poll_s)
+                                 workspace=_workspace(options.workspace), busy_poll_s=options.busy_poll_s,
+                                 cpu_latency=self.cpu_latency)
         if options.stream is not None:
             self.stream = StreamService(self.session, self.robot, self.mcap, namespace=self.service.namespace,
-                                        options=options.stream, instance=self.service.instance)
+                                        options=options.stream, instance=self.service.instance,
+                                        cpu_latency=self.cpu_latency)
             self.stream.workspace = self.service.handler.workspace
 
     @property
@@ -133,6 +141,8 @@ class ServiceApp:
             self.stream.close()
         if self.service is not None:
             self.service.close()
+        if self.cpu_latency is not None:
+            self.cpu_latency.close()
         if self.mcap is not None:
             stats = self.mcap.close()
             log.info("log %s: %d messages written, %d dropped", stats.path, stats.written, stats.dropped)

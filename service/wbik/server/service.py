@@ -25,6 +25,7 @@ from wbik_client import protocol as keyexprs
 from wbik_client.protocol import receive
 
 from . import codec
+from .cpu_latency import CpuLatency
 from .errors import Code, RequestError
 from .info import InfoHandler
 from .mcaplog import McapLog
@@ -129,8 +130,9 @@ class IKService:
 
     def __init__(self, session: zenoh.Session, robot: Robot, mcap: McapLog | None = None, *,
                  instance: str | None = None, namespace: str | None = None, workspace=None,
-                 busy_poll_s: float = DEFAULT_BUSY_POLL_S, on_fault=None):
+                 busy_poll_s: float = DEFAULT_BUSY_POLL_S, on_fault=None, cpu_latency: CpuLatency | None = None):
         self.session = session
+        self.cpu_latency = cpu_latency  # touched on every request: the CPUs stay awake while it serves
         self.busy_poll_s = max(0.0, float(busy_poll_s))
         self.robot = robot
         self.mcap = mcap
@@ -177,6 +179,8 @@ class IKService:
                 if self._stopping.is_set():  # the queryable was undeclared (channel closed): we are shutting down
                     return
                 raise
+            if self.cpu_latency is not None:
+                self.cpu_latency.touch()
             taps: list = []
             with query:
                 recv_ns = time.time_ns()

@@ -75,6 +75,7 @@ from wbik.v1 import log_pb2, measurement_pb2, stream_pb2
 from wbik_client import protocol as keyexprs
 
 from .codec import stamp_ns
+from .cpu_latency import CpuLatency
 from .mcaplog import McapLog
 from .measurement_codec import MeasurementDecoder, MeasurementError
 
@@ -228,8 +229,9 @@ class StreamService:
     def __init__(self, session: zenoh.Session, robot: Robot, mcap: McapLog | None = None,
                  *, namespace: str | None = None, options: StreamOptions | None = None,
                  controller: WalkingController | None = None, instance: str | None = None,
-                 on_fault: Callable[[str], None] | None = None):
+                 on_fault: Callable[[str], None] | None = None, cpu_latency: CpuLatency | None = None):
         self.options = options or StreamOptions()
+        self.cpu_latency = cpu_latency  # touched on every tick at full rate: the CPUs stay awake (cpu_latency.py)
         self.options.validate()
         self.robot = robot
         self.mcap = mcap
@@ -507,6 +509,8 @@ class StreamService:
                 self.missed += missed
                 dt = first_dt if first_dt is not None else period * (1 + missed)
                 slot = period
+            if self.cpu_latency is not None and not self.idle:
+                self.cpu_latency.touch()
             start = time.perf_counter()
             try:
                 inputs = self._tick_inputs(now)

@@ -195,7 +195,8 @@ class Supervisor:
         base = {"robot": o.robot, "namespace": self.namespace, "instance": self.instance,
                 "zenoh": o.zenoh, "log_path": str(self.log_path) if self.mcap else None,
                 "log_queue_size": o.log_queue_size,
-                "log_level": logging.getLogger().getEffectiveLevel(), "workspace": self.workspace}
+                "log_level": logging.getLogger().getEffectiveLevel(), "workspace": self.workspace,
+                "cpu_latency_us": o.cpu_latency_us}
         link_auth = False
         if o.zenoh.mode == "router":
             self.link = PrivateLink.create()

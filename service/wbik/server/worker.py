@@ -43,6 +43,7 @@ import traceback
 from dataclasses import dataclass, field
 from typing import Any
 
+from .cpu_latency import CpuLatency
 from .placement import Placement, pin_process, raise_priority
 from .private_link import PrivateLink
 from .service import DEFAULT_BUSY_POLL_S
@@ -74,6 +75,7 @@ class WorkerConfig:
     log_level: int = logging.WARNING
     zenoh_log: bool = False                    # start Zenoh's own logger (``--acl-audit``: fd 1 is the audit file)
     placement: Placement = field(default_factory=Placement)  # CPUs of the process, real-time priority of its loop
+    cpu_latency_us: int | None = None          # the CPU wake-up latency asked while busy (cpu_latency.py); None: none
 
 
 # -- the control socket ------------------------------------------------------------------------
@@ -118,6 +120,7 @@ class Worker:
         self.mcap = None
         self.session = None
         self.part = None                   # the IKService or StreamService
+        self.cpu_latency: CpuLatency | None = None
 
     # -- messages to the supervisor ------------------------------------------------------------
     def send(self, event: str, **info) -> None:
@@ -162,6 +165,8 @@ class Worker:
             logging.getLogger("wbik").addHandler(LogRecordChannel(self.mcap,
                                                                   log_topic("/" + protocol.namespace(c.namespace))))
         robot = load_robot(c.robot)
+        if c.cpu_latency_us is not None:
+            self.cpu_latency = CpuLatency(c.cpu_latency_us, name=f"the {c.role} worker")
         if c.role == "solve":
             from .service import IKService
 
@@ -169,7 +174,7 @@ class Worker:
             self.session = zenoh.open(conf)
             self.part = IKService(self.session, robot, self.mcap, instance=c.instance,
                                   namespace=c.namespace, workspace=c.workspace,
-                                  busy_poll_s=c.busy_poll_s, on_fault=self.on_fault)
+                                  busy_poll_s=c.busy_poll_s, on_fault=self.on_fault, cpu_latency=self.cpu_latency)
             raise_priority(self.part.loop_thread.native_id, c.placement.priority, "the solve worker's thread")
             return {"key": self.part.key_solve, "routers": len(list(self.session.info.routers_zid()))}
         if c.role == "stream":
@@ -183,7 +188,8 @@ class Worker:
                 conf.insert_json5("listen/endpoints", "[]")
             self.session = zenoh.open(conf)
             self.part = StreamService(self.session, robot, self.mcap, namespace=c.namespace,
-                                      options=c.stream, instance=c.instance, on_fault=self.on_fault)
+                                      options=c.stream, instance=c.instance, on_fault=self.on_fault,
+                                      cpu_latency=self.cpu_latency)
             self.part.workspace = c.workspace
             raise_priority(self.part.loop_thread.native_id, c.placement.priority, "the walking loop")
             return {"key": self.part.key_joints}
@@ -212,6 +218,8 @@ class Worker:
                 self.part.close()
             except Exception:
                 log.exception("stopping the %s worker", self.config.role)
+        if self.cpu_latency is not None:
+            self.cpu_latency.close()
         if self.session is not None:
             try:
                 self.session.close()

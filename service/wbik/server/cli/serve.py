@@ -64,6 +64,11 @@ def placement_args(p: argparse.ArgumentParser) -> None:
                         "root or CAP_SYS_NICE; default 0: the normal policy)")
     g.add_argument("--solve-priority", type=int, default=0, metavar="N",
                    help="the same for the thread that serves solve requests")
+    g.add_argument("--cpu-latency-us", type=int, default=None, metavar="US",
+                   help="while a worker is busy (and 2 s after), ask that no CPU take longer than US to wake up "
+                        "(/dev/cpu_dma_latency; needs root; default 0 where it may be asked, else none)")
+    g.add_argument("--no-cpu-latency", action="store_true",
+                   help="ask no CPU wake-up latency: idle CPUs may sleep between ticks and requests (less power)")
 
 
 def placement_options(args) -> dict[str, Any]:
@@ -82,6 +87,27 @@ def placement_options(args) -> dict[str, Any]:
         except ValueError as exc:
             raise CliError(f"--{role}-priority: {exc}") from None
     return out
+
+
+def cpu_latency_option(args) -> tuple[int | None, str | None]:
+    """AppOptions.cpu_latency_us from the flags, and a notice line when the default cannot be had."""
+    from wbik.server import cpu_latency
+
+    if args.no_cpu_latency:
+        if args.cpu_latency_us is not None:
+            raise CliError("--cpu-latency-us and --no-cpu-latency: give one of them")
+        return None, None
+    try:
+        limit = cpu_latency.check_limit(args.cpu_latency_us if args.cpu_latency_us is not None else 0)
+    except ValueError as exc:
+        raise CliError(f"--cpu-latency-us: {exc}") from None
+    why = cpu_latency.unavailable()
+    if why is None:
+        return limit, None
+    if args.cpu_latency_us is not None:
+        raise CliError(f"--cpu-latency-us {limit}: cannot be asked here ({why}; needs root)", code=Exit.NOT_MET)
+    return None, (f"wbik: note: idle CPUs may sleep between ticks and requests ({why}): as root, wbik serve keeps "
+                  "them awake while busy (--no-cpu-latency silences this)")
 
 
 def busy_poll_options(args) -> dict[str, Any]:
@@ -402,7 +428,8 @@ def cmd_serve(args) -> int:
                               config_file=args.zenoh_config, security=security)
     if args.zenoh_config and not Path(args.zenoh_config).is_file():
         raise CliError(f"--zenoh-config {args.zenoh_config}: no such file")
-    opts = AppOptions(robot=args.robot, namespace=args.namespace, zenoh=zenoh_opts,
+    latency_us, latency_note = cpu_latency_option(args)
+    opts = AppOptions(robot=args.robot, namespace=args.namespace, zenoh=zenoh_opts, cpu_latency_us=latency_us,
                       log_dir=None if args.no_log else args.log_dir, log_path=args.log,
                       max_restarts=args.max_restarts, **busy_poll_options(args), **placement_options(args),
                       **log_options(args), **stream, **safety)
@@ -422,6 +449,8 @@ def cmd_serve(args) -> int:
     print(f"wbik: serving {sup.key_solve} for {sup.robot.name} ({sup.robot.n_joints} joints); "
           f"{describe_zenoh(zenoh_opts, routers)}; log {sup.log_path or 'off'}"
           + (f"; solve worker on {solve_where}" if solve_where else ""), flush=True)
+    if latency_note:
+        print(latency_note, flush=True)
     if not kernel.AVAILABLE:
         print(f"wbik: warning: {kernel.WHY_NOT}; the IK step takes its numpy path (the same answers to rounding, "
               "about twice as slow)", flush=True)
