@@ -77,6 +77,35 @@ def test_service_and_client_answer_with_any_poll_windows(router, poll_s, wait_s)
     assert time.monotonic() - t0 < 5.0
 
 
+def test_the_worker_polls_after_back_to_back_requests_and_not_for_a_slower_steady_client(router):
+    """With a 50 ms window: requests one after another come within it, and the worker polls after
+    each; requests every 150 ms never would, and it does not poll for them."""
+    app = ServiceApp(AppOptions(robot="go1", zenoh=ZenohOptions(mode="peer", connect=[router]),
+                                log_dir=None, busy_poll_s=0.05))
+    try:
+        with WbikClient("go1", connect=[router], timeout=5.0, busy_wait_s=0.0) as client:
+            assert client.wait_for_service(10.0)
+            feet = _stance(load_robot("go1"))
+            stats = app.service.stats
+
+            def waits_polled(gaps: list[float]) -> int:
+                """Requests after these pauses: how many of the worker's waits after them began with a poll."""
+                time.sleep(0.01)  # the worker has begun its next wait: counted
+                before = stats.polled
+                for pause in gaps:
+                    time.sleep(pause)
+                    client.solve(feet=feet)
+                time.sleep(0.01)
+                return stats.polled - before
+
+            client.solve(feet=feet)
+            assert waits_polled([0.0] * 10) == 10  # each came within the window: a poll after each
+            assert waits_polled([0.15] * 6) == 0   # each came 150 ms after the reply before it: none
+            assert waits_polled([0.15, 0.0, 0.0]) == 2  # back to back again: polls again
+    finally:
+        app.close()
+
+
 def test_close_stops_a_worker_that_is_polling(router):
     """A long window: close() arrives while the worker spins on try_recv, and still ends it."""
     app = ServiceApp(AppOptions(robot="go1", zenoh=ZenohOptions(mode="peer", connect=[router]),

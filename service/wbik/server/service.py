@@ -39,6 +39,7 @@ class ServiceStats:
     replies: int = 0          # solved requests (counted before the answer is sent)
     errors: int = 0           # refused requests (counted before the error is sent)
     reply_failures: int = 0   # answers of either kind that could not be sent (query.reply raised)
+    polled: int = 0           # waits for a request that began with a busy poll
 
 
 def _stamp_ns(req: solve_pb2.SolveRequest | None) -> int | None:
@@ -120,6 +121,9 @@ class IKService:
     its caches cost more than the solve itself. The poll gives up the GIL at every turn, so the
     log writer and the stream loop are not held up; 0 turns it off (see ``wbik_client.protocol.receive``).
     An idle worker polls only once, for that window after its last request: then it sleeps in ``recv``.
+    A client that asks at a steady rate slower than that (200 Hz: every 5 ms) would only have the
+    poll burn a CPU the loop and the client need, so the worker polls only when the last request
+    came within the window of the reply before it.
 
     Faults: a reply that cannot be sent (``query.reply`` raising) is logged with its traceback and
     counted in ``stats.reply_failures``; the worker goes on. A failure to receive while serving
@@ -172,13 +176,19 @@ class IKService:
         # Block on the channel itself, not on the Queryable: a recv() on the Queryable holds a borrow
         # of it, so close() could not undeclare it ("Already borrowed") and this thread never woke.
         channel = self._queryable.handler
+        window = self.busy_poll_s
+        gap = 0.0  # from the last reply to the next request; 0 at first: poll after the first request
+        replied = time.perf_counter()
         while not self._stopping.is_set():
+            poll = window if gap <= window else 0.0
+            self.stats.polled += poll > 0
             try:
-                query = receive(channel, self.busy_poll_s)
+                query = receive(channel, poll)
             except zenoh.ZError:
                 if self._stopping.is_set():  # the queryable was undeclared (channel closed): we are shutting down
                     return
                 raise
+            gap = time.perf_counter() - replied
             if self.cpu_latency is not None:
                 self.cpu_latency.touch()
             taps: list = []
@@ -204,6 +214,7 @@ class IKService:
             # The reply is on its way: only now wake the log writer (it competes for the GIL).
             for entry in taps:
                 self.mcap.log(*entry)
+            replied = time.perf_counter()
 
     def _warn(self, text: str) -> None:
         """Log ``text`` with the current traceback, at most once a second."""
