@@ -60,6 +60,25 @@ def test_joint_velocity_limit_bounds_the_step(dt):
         JointVelocityLimit(robot, 0.0)
 
 
+def test_joint_velocity_limit_follows_its_period_and_scale_however_they_are_set_again():
+    robot = load_robot("go1")
+    c = Configuration(robot, robot.q_stand)
+    lim = JointVelocityLimit(robot, 0.002)
+    v = robot.idx_v
+    assert np.array_equal(lim.bounds(c)[1][v], robot.v_max * 0.002)
+    lim.dt = 0.002  # the same period again (every walking tick): the same bounds
+    assert np.array_equal(lim.bounds(c)[1][v], robot.v_max * 0.002)
+    lim.scale = 0.5
+    lim.dt = 0.002  # the same period, another scale: bounds for the new scale
+    assert np.array_equal(lim.bounds(c)[1][v], robot.v_max * 0.002 * 0.5)
+    lim.dt = 0.004
+    assert np.array_equal(lim.bounds(c)[1][v], robot.v_max * 0.004 * 0.5) and lim.dt == 0.004
+    for bad in (0.0, -0.002, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="dt must be positive and finite"):
+            lim.dt = bad
+    assert lim.dt == 0.004  # a refused period changes nothing
+
+
 def test_fixed_base_limits():
     robot = load_robot("planar2")
     c = Configuration(robot, np.array([3.0, -3.0]))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..configuration import Configuration
@@ -18,6 +20,7 @@ class JointVelocityLimit(Limit):
     def __init__(self, robot: Robot, dt: float, scale: float = 1.0):
         self.robot = robot
         self.scale = float(scale)
+        self._dt = self._step_scale = math.nan  # what _step was computed for
         self.dt = dt
 
     @property
@@ -26,10 +29,13 @@ class JointVelocityLimit(Limit):
 
     @dt.setter
     def dt(self, value: float) -> None:
+        if value == self._dt and self.scale == self._step_scale:  # a walking tick sets the same dt again
+            return
         if not (value > 0 and np.isfinite(value)):
             raise ValueError(f"dt must be positive and finite, got {value!r}")
         self._dt = float(value)
         self._step = self.robot.v_max * self._dt * self.scale
+        self._step_scale = self.scale
 
     def bounds(self, config: Configuration) -> tuple[np.ndarray, np.ndarray]:
         r = self.robot

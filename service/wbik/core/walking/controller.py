@@ -114,6 +114,7 @@ class WalkingController:
         self.nominal_offsets = feet0[:, :2] - q0[:2]
         self.stand_height = float(q0[2] - feet0[:, 2].mean())
         self._plane_pinv = np.linalg.pinv(np.column_stack([np.ones(self.n_feet), self.nominal_offsets]))
+        self._flat_plane: np.ndarray | None = None  # the plane of flat ground, once fitted
 
         self.base = BaseIntegrator(o.limits, BaseState(x=start[0], y=start[1], yaw=start[2], height=self.stand_height),
                                    self.stand_height)
@@ -147,10 +148,14 @@ class WalkingController:
         least-squares fit of z = a + b·u + c·w is the constant pseudo-inverse of [1 uᵢ wᵢ] applied
         to the heights zᵢ.
         """
+        if self._flat_plane is not None:  # flat ground: the same heights everywhere, the same plane
+            return self._flat_plane
         c, s = math.cos(yaw), math.sin(yaw)
         off = self.nominal_offsets
         heights = [self.ground.height(x + c * u - s * w, y + s * u + c * w) for u, w in off]
         plane: np.ndarray = self._plane_pinv @ np.array(heights)
+        if isinstance(self.terrain, FlatTerrain):
+            self._flat_plane = plane
         return plane
 
     def _base_pose(self) -> pin.SE3:
