@@ -14,6 +14,8 @@ import zenoh
 from conftest import free_port
 from helpers import Collector, wait_until
 from wbik.core.robot import load_robot
+from wbik.server import cpu_latency
+from wbik.server.cpu_latency import CpuLatency
 from wbik.server.measurement_codec import MeasurementDecoder
 from wbik.server.zenoh_config import ZenohOptions
 from wbik.sim import Simulation
@@ -144,8 +146,13 @@ def test_real_time_publishes_measurements_on_its_own(router):
     test = zenoh.open(client_config([router]))
     try:
         got = Collector(test, keyexprs.measured("dog"), measurement_pb2.RobotMeasurement)
-        with SimNode(Simulation.for_robot("go1"), sim_session, "dog", rate=200.0):
+        awake = CpuLatency(0, linger_s=0.2)
+        with SimNode(Simulation.for_robot("go1"), sim_session, "dog", rate=200.0, cpu_latency=awake):
             assert wait_until(lambda: got.count() >= 20, DEADLINE)
+            # the real-time loop keeps the CPUs awake while it runs (where this process may ask)
+            assert awake.held if cpu_latency.unavailable() is None else awake.failed == cpu_latency.unavailable()
+        assert wait_until(lambda: not awake.held, 5.0)  # stopped: the request lingers out
+        awake.close()
         times = [m.stamp.seconds + m.stamp.nanos * 1e-9 for m in got.snapshot()]
         assert all(b > a for a, b in zip(times, times[1:]))
         assert times[1] - times[0] == pytest.approx(0.005, abs=1e-9)  # one control period of physics each

@@ -63,6 +63,9 @@ def add_parser(sub) -> None:
     p.add_argument("--menagerie-motors", choices=["servo", "pd"], default="servo",
                    help="with --menagerie: its own position servos (default) or the PD motors")
     p.add_argument("--dump-mjcf", metavar="FILE", help="write the model's MJCF to FILE and exit")
+    p.add_argument("--no-cpu-latency", action="store_true",
+                   help="in real time, let idle CPUs sleep between ticks (default: as root, keep them awake through "
+                        "/dev/cpu_dma_latency, as wbik serve does)")
     g = p.add_argument_group("zenoh")
     g.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
                    help=f"router to connect to (default {DEFAULT_ENDPOINT}); repeatable")
@@ -191,7 +194,18 @@ def cmd_sim(args) -> int:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    node = SimNode(sim, session, ns, lockstep=args.lockstep, rate=args.rate, viewer=viewer, duration=args.duration)
+    from wbik.server import cpu_latency
+
+    awake = None
+    if not args.lockstep and not args.no_cpu_latency:
+        why = cpu_latency.unavailable()
+        if why is None:
+            awake = cpu_latency.CpuLatency(0, name="wbik sim")
+        else:
+            print(f"wbik sim: note: idle CPUs may sleep between ticks ({why}): as root, the loop keeps them awake "
+                  "(--no-cpu-latency silences this)", flush=True)
+    node = SimNode(sim, session, ns, lockstep=args.lockstep, rate=args.rate, viewer=viewer, duration=args.duration,
+                   cpu_latency=awake)
     if getattr(viewer, "stats", "absent") is None:
         viewer.stats = node.stats
     mode = "lockstep" if args.lockstep else "real time"
@@ -205,6 +219,8 @@ def cmd_sim(args) -> int:
             stop.wait(0.1)
     finally:
         node.close()
+        if awake is not None:
+            awake.close()
         session.close()
     s, t = node.stats, sim.truth()
     p, rpy = t.base_position, t.rpy

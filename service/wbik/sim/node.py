@@ -37,6 +37,7 @@ import numpy as np
 import zenoh
 
 from wbik.core.motor import MotorCommand
+from wbik.server.cpu_latency import CpuLatency
 from wbik.server.measurement_codec import encode_measurement
 from wbik.v1 import stream_pb2
 
@@ -115,7 +116,7 @@ class SimNode:
 
     def __init__(self, sim: Simulation, session: zenoh.Session, namespace: str,
                  *, lockstep: bool = False, rate: float = 500.0,
-                 viewer=None, duration: float | None = None):
+                 viewer=None, duration: float | None = None, cpu_latency: CpuLatency | None = None):
         if not (math.isfinite(rate) and 1.0 <= rate <= 5000.0):
             raise ValueError(f"control rate must be in [1, 5000] Hz, got {rate!r}")
         self.sim = sim
@@ -125,6 +126,7 @@ class SimNode:
         self.period = 1.0 / self.rate
         self.viewer = viewer
         self.duration = duration
+        self.cpu_latency = cpu_latency  # touched every real-time tick: the CPUs stay awake (server/cpu_latency.py)
         self.stats = SimStats()
         self.failed = threading.Event()
         self.finished = threading.Event()
@@ -233,6 +235,8 @@ class SimNode:
         t0 = time.monotonic()
         k = 0
         while not self._done():
+            if self.cpu_latency is not None:
+                self.cpu_latency.touch()
             latest = None
             while True:
                 try:
