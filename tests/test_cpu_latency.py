@@ -114,6 +114,8 @@ def test_wbik_serve_keeps_the_cpus_awake_while_busy_and_lets_them_sleep_when_idl
             assert solve_soon(WbikClient("go1", session=session, timeout=3.0)) is not None
             assert not _holds(solve.pid) and not _holds(stream.pid)
             return
+        said = "the CPUs are kept awake (wake-up latency <= 0 us"
+        assert wait_until(lambda: said in serve.output, 10.0), serve.output
         assert "idle CPUs may sleep" not in serve.output
         # Started, idle: nobody asks, nobody listens; no request in force.
         assert wait_until(lambda: not _holds(solve.pid) and not _holds(stream.pid), 30.0)
@@ -139,7 +141,8 @@ def test_no_cpu_latency_asks_nothing(tmp_path):
     serve = Serve(ep, tmp_path / "s.mcap", "--no-cpu-latency")
     session = _session(ep)
     try:
-        assert "idle CPUs may sleep" not in serve.output
+        assert wait_until(lambda: "wbik: walking stream" in serve.output, 10.0)
+        assert "idle CPUs may sleep" not in serve.output and "kept awake" not in serve.output
         sub = session.declare_subscriber("wbik/go1/joints", lambda _s: None)
         assert solve_soon(WbikClient("go1", session=session, timeout=3.0)) is not None
         time.sleep(1.0)

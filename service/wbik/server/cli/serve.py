@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from wbik.core import kernel
+from wbik.server import cpu_latency
 from wbik.server.security import AccessPolicy, SecurityOptions, TlsOptions, enable_acl_audit
 
 from wbik_client.cli_support import CliError, Exit, first_line
@@ -91,8 +92,6 @@ def placement_options(args) -> dict[str, Any]:
 
 def cpu_latency_option(args) -> tuple[int | None, str | None]:
     """AppOptions.cpu_latency_us from the flags, and a notice line when the default cannot be had."""
-    from wbik.server import cpu_latency
-
     if args.no_cpu_latency:
         if args.cpu_latency_us is not None:
             raise CliError("--cpu-latency-us and --no-cpu-latency: give one of them")
@@ -449,8 +448,6 @@ def cmd_serve(args) -> int:
     print(f"wbik: serving {sup.key_solve} for {sup.robot.name} ({sup.robot.n_joints} joints); "
           f"{describe_zenoh(zenoh_opts, routers)}; log {sup.log_path or 'off'}"
           + (f"; solve worker on {solve_where}" if solve_where else ""), flush=True)
-    if latency_note:
-        print(latency_note, flush=True)
     if not kernel.AVAILABLE:
         print(f"wbik: warning: {kernel.WHY_NOT}; the IK step takes its numpy path (the same answers to rounding, "
               "about twice as slow)", flush=True)
@@ -463,6 +460,11 @@ def cmd_serve(args) -> int:
         print(f"wbik: walking stream {protocol.cmd_base(ns)} → {protocol.joints(ns)}, {protocol.state(ns)} at "
               f"{so.rate:g} Hz (gait {so.gait}, terrain {so.terrain}); {idle}" + (f"; on {where}" if where else ""),
               flush=True)
+    if latency_note:
+        print(latency_note, flush=True)
+    elif opts.cpu_latency_us is not None:
+        print(f"wbik: while a worker is busy the CPUs are kept awake (wake-up latency <= {opts.cpu_latency_us} us, "
+              f"{cpu_latency.PATH}; --no-cpu-latency lets them sleep)", flush=True)
     try:
         code = sup.run(stop)
     finally:
