@@ -76,9 +76,19 @@ def machine_info() -> dict[str, Any]:
                                 text=True, timeout=5, cwd=Path(__file__).parent).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         commit = ""
+    from wbik.server import cpu_latency
+
+    why_not = cpu_latency.unavailable()
+    try:
+        idle_driver = Path("/sys/devices/system/cpu/cpuidle/current_driver").read_text().strip()
+    except OSError:
+        idle_driver = "?"
     return {
         "cpu": cpu,
         "cores": os.cpu_count(),
+        # what wbik serve's CPU wake-up latency request can do here (README: CPUs kept awake while busy)
+        "cpu_latency": "kept awake while busy" if why_not is None else f"not asked ({why_not})",
+        "cpuidle_driver": idle_driver,
         "loadavg": [round(x, 2) for x in os.getloadavg()] if hasattr(os, "getloadavg") else None,
         "python": platform.python_version(),
         "platform": platform.platform(),
@@ -135,6 +145,7 @@ def table_lines(rows: Iterable[dict], machine: dict | None = None) -> list[str]:
         out.append(f"machine: {machine.get('cpu')}, {machine.get('cores')} cores, load {machine.get('loadavg')}; "
                    f"Python {machine.get('python')}; commit {machine.get('commit') or '?'}; {machine.get('date', '')}")
         out.append(f"packages: {pk}")
+        out.append(f"CPUs: {machine.get('cpu_latency', '?')} (idle driver {machine.get('cpuidle_driver', '?')})")
         out.append("")
     out.append(line(header))
     out.append("|" + "|".join("-" * (w + 2) for w in widths) + "|")
