@@ -12,6 +12,7 @@ from __future__ import annotations
 import logging
 import os
 import subprocess
+import threading
 import time
 
 import pytest
@@ -86,6 +87,34 @@ def test_the_request_holds_from_a_touch_until_it_lingers_out():
     assert not c.held
 
 
+def test_first_touched_from_a_real_time_thread_its_watcher_runs_at_the_normal_policy():
+    """A loop's SCHED_FIFO thread makes the request; the thread that lets it go must not inherit that."""
+    c = CpuLatency(0, linger_s=0.2)
+    seen: dict[str, int] = {}
+
+    def loop() -> None:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+        except PermissionError:
+            pass  # no right to real-time priority here: the watcher is checked all the same
+        seen["loop"] = os.sched_getscheduler(0)
+        c.touch()
+
+    t = threading.Thread(target=loop)
+    t.start()
+    t.join()
+    try:
+        if WHY_NOT is not None:
+            assert c._watcher is None and c.failed == WHY_NOT
+            return
+        assert wait_until(lambda: c._watcher is not None and c._watcher.native_id is not None, 5.0)
+        assert wait_until(lambda: os.sched_getscheduler(c._watcher.native_id) == os.SCHED_OTHER, 5.0)
+        if os.geteuid() == 0:
+            assert seen["loop"] == os.SCHED_FIFO  # it did start from a real-time thread
+    finally:
+        c.close()
+
+
 @pytest.mark.parametrize("flags, line", [
     (["--cpu-latency-us", "-5"], "--cpu-latency-us: a CPU wake-up latency must be 0-2000000 us, got -5"),
     (["--cpu-latency-us", "0", "--no-cpu-latency"], "--cpu-latency-us and --no-cpu-latency: give one of them"),
@@ -110,7 +139,8 @@ def test_wbik_serve_keeps_the_cpus_awake_while_busy_and_lets_them_sleep_when_idl
     try:
         solve, stream = serve.worker("solve"), serve.worker("stream")
         if WHY_NOT is not None:
-            assert f"wbik: note: idle CPUs may sleep between ticks and requests ({WHY_NOT})" in serve.output
+            note = f"wbik: note: idle CPUs may sleep between ticks and requests ({WHY_NOT})"
+            assert wait_until(lambda: note in serve.output, 10.0), serve.output
             assert solve_soon(WbikClient("go1", session=session, timeout=3.0)) is not None
             assert not _holds(solve.pid) and not _holds(stream.pid)
             return

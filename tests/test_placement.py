@@ -15,6 +15,7 @@ import subprocess
 import pytest
 
 from conftest import free_port
+from helpers import wait_until
 from test_serve_processes import WBIK, Serve
 from wbik.server.placement import Placement, describe, parse_cpus
 
@@ -69,7 +70,8 @@ def test_placed_workers_run_where_they_were_put(tmp_path):
     serve = Serve(ep, tmp_path / "s.mcap", *flags)
     try:
         assert f"solve worker on CPU {solve_cpu}" in serve.output
-        assert f"on CPU {stream_cpu}, SCHED_FIFO {PRIORITY}" in serve.output
+        # the stream's start line follows the first one: read by another thread, it may not be in yet
+        assert wait_until(lambda: f"on CPU {stream_cpu}, SCHED_FIFO {PRIORITY}" in serve.output, 10.0), serve.output
         for role, cpu in (("solve", solve_cpu), ("stream", stream_cpu)):
             worker = serve.worker(role)
             threads = [t.id for t in worker.threads()]

@@ -110,6 +110,10 @@ class CpuLatency:
             self._held.set()
 
     def _watch(self) -> None:
+        # Started by the first touch, often from a loop's real-time thread, whose policy a new thread
+        # inherits: this one only counts down, at the normal policy.
+        if hasattr(os, "sched_setscheduler") and os.sched_getscheduler(0) != os.SCHED_OTHER:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
         while not self._closed.is_set():
             self._held.wait()
             while self._fd is not None and not self._closed.is_set():
