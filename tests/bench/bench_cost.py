@@ -52,11 +52,13 @@ class _InProcess:
         self.app.close()
 
 
-def _median_us(fn, n: int) -> float:
+def _median_us(fn, n: int, setup=None) -> float:
+    """Median time of ``fn()`` (µs); with ``setup``, of ``fn(setup())``, setup untimed."""
     out = []
     for _ in range(n):
+        arg = setup() if setup is not None else None
         t0 = time.perf_counter_ns()
-        fn()
+        fn() if setup is None else fn(arg)
         out.append(time.perf_counter_ns() - t0)
     return float(np.median(out)) / 1000
 
@@ -70,12 +72,16 @@ def breakdown(n: int) -> dict[str, float]:
     req = codec.decode_request(payload)
     problem, note = codec.request_to_problem(robot, req)
     result = solve(robot, problem)
+    encoder, memo = codec.ReplyEncoder(robot), codec.OptionsMemo()
+    # Each validation reads a message decoded afresh (untimed), as a request does: reading the
+    # same message again is faster, since its sub-messages' Python wrappers then exist already.
+    fresh = lambda: codec.decode_request(payload)  # noqa: E731
     return {
         "decode (SolveRequest.ParseFromString + size check)": _median_us(lambda: codec.decode_request(payload), n),
-        "validate → IKProblem": _median_us(lambda: codec.request_to_problem(robot, req), n),
+        "validate → IKProblem (a freshly decoded request)": _median_us(
+            lambda r: codec.request_to_problem(robot, r, memo), n, fresh),
         "solve (IK core)": _median_us(lambda: solve(robot, problem), n),
-        "encode (SolveReply + SerializeToString)": _median_us(
-            lambda: codec.result_to_reply(robot, req, result, note).SerializeToString(), n),
+        "encode (ReplyEncoder: SolveReply bytes)": _median_us(lambda: encoder.encode(req, result, note), n),
     }
 
 

@@ -27,7 +27,7 @@ def reply_bytes() -> bytes:
     robot = load_robot("go1")
     req = stance_request()
     problem, note = codec.request_to_problem(robot, req)
-    return codec.result_to_reply(robot, req, solve(robot, problem), note).SerializeToString()
+    return codec.ReplyEncoder(robot).encode(req, solve(robot, problem), note)
 
 
 def measure_rate(duration: float) -> dict[str, float]:

@@ -57,7 +57,7 @@ def measure_solve(n: int, duration: float) -> tuple[list[float], int]:
         t0 = time.perf_counter_ns()
         result = solve(problem)
         out.append((time.perf_counter_ns() - t0) / 1000)
-    size = len(codec.result_to_reply(robot, req, result, note).SerializeToString())
+    size = len(codec.ReplyEncoder(robot).encode(req, result, note))
     return out, size
 
 

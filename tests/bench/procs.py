@@ -145,7 +145,21 @@ def role_bare(args) -> int:
     answer = bytes(args.reply_size)
 
     def on_query(query) -> None:
+        if args.delay_us:  # work as long as a solve first (a busy loop, holding the GIL as a solve does)
+            t_end = time.perf_counter() + args.delay_us * 1e-6
+            while time.perf_counter() < t_end:
+                pass
         query.reply(key, answer)
+
+    if args.handle:  # the service's request path (no log) instead of fixed bytes
+        from wbik.core import load_robot
+        from wbik.server.service import SolveHandler
+
+        handle = SolveHandler(load_robot("go1")).handle
+
+        def on_query(query) -> None:
+            ok, out = handle(query.payload.to_bytes() if query.payload is not None else b"", time.time_ns())
+            query.reply(key, out)
 
     if args.handler == "channel":
         from wbik_client.protocol import receive
@@ -541,6 +555,10 @@ def main(argv=None) -> int:
     st.add_argument("--warmup-s", type=float, default=2.0)
     sub.choices["bare"].add_argument("--key", default="bench/bare")
     sub.choices["bare"].add_argument("--reply-size", type=int, default=488)
+    sub.choices["bare"].add_argument("--delay-us", type=float, default=0.0,
+                                     help="busy-loop this long before each answer (a stand-in for a solve)")
+    sub.choices["bare"].add_argument("--handle", action="store_true",
+                                     help="answer with the service's request path (SolveHandler, no log)")
     sub.choices["bare"].add_argument("--handler", choices=["channel", "callback", "direct"], default="channel")
     sub.choices["bare"].add_argument("--busy-poll-us", type=float, default=DEFAULT_BUSY_POLL_S * 1e6,
                                      help="channel handler: poll this long for the next query before "

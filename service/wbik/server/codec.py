@@ -1,4 +1,4 @@
-"""Wire ⇄ core: decode and validate a SolveRequest into an IKProblem, encode an IKResult as a SolveReply.
+"""Wire ⇄ core: decode and validate a SolveRequest into an IKProblem, encode an IKResult as SolveReply bytes.
 
 Every rejection is a :class:`RequestError` with a code and the offending field, so a client learns
 exactly what to fix. Nothing here solves anything.
@@ -320,36 +320,63 @@ def request_to_problem(robot: Robot, req: solve_pb2.SolveRequest,
     return problem, note
 
 
-def result_to_reply(robot: Robot, req: solve_pb2.SolveRequest,
-                    result: IKResult, note: str = "") -> solve_pb2.SolveReply:
-    # Sub-messages are filled in place (``add``, attribute writes): building them first and passing
-    # them to the constructor copies each one again (profiled: 23 → 14 µs for a Go1 reply).
-    reply = solve_pb2.SolveReply(
-        request_id=req.request_id,
-        robot=robot.name,
-        status=_STATUS[result.status.name],
-        iterations=result.iterations,
-        restarts=result.restarts,
-        cost=result.cost,
-        solve_time_us=result.solve_time_s * 1e6,
-        solve_cpu_us=result.cpu_time_s * 1e6,
-        max_residual=result.max_residual,
-        message="; ".join(m for m in (result.message, note) if m),
-    )
-    reply.joint_names.extend(robot.joint_names)
-    reply.joint_positions.extend(robot.joints_of(result.q).tolist())
-    if robot.floating:
-        q = result.q
-        p, o = reply.base.position, reply.base.orientation
-        p.x, p.y, p.z = float(q[0]), float(q[1]), float(q[2])
-        o.x, o.y, o.z, o.w = float(q[3]), float(q[4]), float(q[5]), float(q[6])
-    add = reply.residuals.add
-    for name, value in result.residuals.items():
-        add(name=name, residual=value)
-    add = reply.legs.add
-    for d in result.diagnostics:
-        add(foot=d.foot, manipulability=d.manipulability,
-            min_singular_value=d.min_singular_value, near_singular=d.near_singular)
-    if req.HasField("client_stamp"):
-        reply.client_stamp.CopyFrom(req.client_stamp)
-    return reply
+class ReplyEncoder:
+    """An IKResult (and the request it answers) as SolveReply bytes, for one robot.
+
+    One message is kept and refilled reply after reply: the joint names, the robot's name and the
+    sub-messages of the residuals and legs stay in it while their names stay the same, so a reply
+    writes only its numbers. Every field is written (or cleared) each time, so the bytes are those
+    of a message built afresh. Measured against building one afresh: 55 → 29 µs for a Go1 reply
+    (this VM in its slow phase). Not for two threads at once: each request handler holds its own.
+    """
+
+    def __init__(self, robot: Robot) -> None:
+        self.robot = robot
+        self._msg = msg = solve_pb2.SolveReply(robot=robot.name)
+        msg.joint_names.extend(robot.joint_names)
+        self._base = (msg.base.position, msg.base.orientation) if robot.floating else None
+        self._residual_names: tuple[str, ...] = ()
+        self._residuals: list = []
+        self._feet: tuple[str, ...] = ()
+        self._legs: list = []
+
+    def encode(self, req: solve_pb2.SolveRequest, result: IKResult, note: str = "") -> bytes:
+        msg, q = self._msg, result.q
+        msg.request_id = req.request_id
+        msg.status = _STATUS[result.status.name]
+        msg.iterations = result.iterations
+        msg.restarts = result.restarts
+        msg.cost = result.cost
+        msg.solve_time_us = result.solve_time_s * 1e6
+        msg.solve_cpu_us = result.cpu_time_s * 1e6
+        residuals = result.residuals
+        msg.max_residual = max(residuals.values(), default=0.0)
+        msg.message = "; ".join(m for m in (result.message, note) if m)
+        msg.joint_positions[:] = q[self.robot.idx_q].tolist()
+        if self._base is not None:
+            p, o = self._base
+            x, y, z, qx, qy, qz, qw = q[:7].tolist()
+            p.x, p.y, p.z = x, y, z
+            o.x, o.y, o.z, o.w = qx, qy, qz, qw
+        names = tuple(residuals)
+        if names != self._residual_names:
+            del msg.residuals[:]
+            self._residuals = [msg.residuals.add(name=n) for n in names]
+            self._residual_names = names
+        for entry, value in zip(self._residuals, residuals.values()):
+            entry.residual = value
+        legs = result.diagnostics
+        feet = tuple(d.foot for d in legs)
+        if feet != self._feet:
+            del msg.legs[:]
+            self._legs = [msg.legs.add(foot=f) for f in feet]
+            self._feet = feet
+        for entry, d in zip(self._legs, legs):
+            entry.manipulability = d.manipulability
+            entry.min_singular_value = d.min_singular_value
+            entry.near_singular = d.near_singular
+        if req.HasField("client_stamp"):
+            msg.client_stamp.CopyFrom(req.client_stamp)
+        else:
+            msg.ClearField("client_stamp")
+        return msg.SerializeToString()

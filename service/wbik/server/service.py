@@ -56,6 +56,7 @@ class SolveHandler:
         self._topic = topic or f"/{keyexprs.solve(robot.name)}"
         self.solver = IKSolver(robot)         # this handler's: tasks, buffers and backend, reused request after request
         self.options_memo = codec.OptionsMemo()
+        self.encoder = codec.ReplyEncoder(robot)
 
     # -- the request path ---------------------------------------------------------------------
     def handle(self, payload: bytes, recv_ns: int, taps: list | None = None) -> tuple[bool, bytes]:
@@ -67,13 +68,14 @@ class SolveHandler:
         req = None
         try:
             req = codec.decode_request(payload)
-            self._tap("request", solve_pb2.SolveRequest, payload, recv_ns, _stamp_ns(req), taps)
+            stamp = _stamp_ns(req) if self.mcap is not None else None
+            self._tap("request", solve_pb2.SolveRequest, payload, recv_ns, stamp, taps)
             problem, note = codec.request_to_problem(self.robot, req, self.options_memo)
             if self.workspace is not None:
                 self._check_workspace(problem, req.request_id)
             result = self.solver.solve_problem(problem)
-            out = codec.result_to_reply(self.robot, req, result, note).SerializeToString()
-            self._tap("reply", solve_pb2.SolveReply, out, time.time_ns(), _stamp_ns(req), taps)
+            out = self.encoder.encode(req, result, note)
+            self._tap("reply", solve_pb2.SolveReply, out, time.time_ns(), stamp, taps)
             return True, out
         except RequestError as err:
             if req is not None and not err.request_id:
