@@ -84,16 +84,19 @@ def _required(name: str, value: ArrayLike | None, size: int) -> np.ndarray:
     return a
 
 
+_F64 = np.dtype(np.float64)
+
+
 def _vector(name: str, value: ArrayLike | None, size: int) -> np.ndarray | None:
     if value is None:
         return None
-    if type(value) is np.ndarray and value.dtype == np.float64 and value.ndim == 1:
+    if type(value) is np.ndarray and value.dtype is _F64 and value.ndim == 1:
         a = value
     else:
         a = np.asarray(value, dtype=float).reshape(-1)
     if a.shape != (size,):
         raise ValueError(f"measurement {name} has {a.size} values, expected {size}")
-    if not math.isfinite(a @ a):  # NaN or ±inf anywhere (or a value beyond 1e154, as wrong)
+    if not math.isfinite(a.dot(a)):  # NaN or ±inf anywhere (or a value beyond 1e154, as wrong)
         raise ValueError(f"measurement {name} is not finite")
     return a
 
@@ -177,20 +180,21 @@ class BaseEstimator:
             omega, w_source = ext_w, "external"
         else:
             if not repeat and self._R_prev is not None:
-                self._w_diff[:] = pin.log3(self._R_prev.T @ R) / span
+                self._w_diff[:] = pin.log3(self._R_prev.T.dot(R)) / span
             omega = self._w_diff.copy()
             w_source = "differentiated"
         self._R_prev = R
 
         # 3. legs, 4. trust
         rr, uu = self.legs.update(q, dq, omega)
-        rel = rr @ R.T                      # R r_i, world axes
-        leg_v = -(uu @ R.T)                 # −R u_i
+        # ndarray.dot rather than @ on these small arrays: numpy's matmul costs 2–3× more here (measured)
+        rel = rr.dot(R.T)                   # R r_i, world axes
+        leg_v = -uu.dot(R.T)                # −R u_i
         centres = rel
         if o.foot_radius > 0:               # contact points: d = −ρ ẑ (world), velocity u + w × d
             rho = o.foot_radius
             rel = rel - np.array([0.0, 0.0, rho])
-            w = self.legs.w @ R.T               # the feet's angular velocities, world axes
+            w = self.legs.w.dot(R.T)             # the feet's angular velocities, world axes
             leg_v = leg_v - rho * np.column_stack([-w[:, 1], w[:, 0], np.zeros(len(w))])  # w × (−ρ ẑ) = ρ(−w_y, w_x, 0)
         c = self.trust.update(dt, planned_contacts, None if m.contacts is None else list(m.contacts), stance_progress)
 
@@ -201,7 +205,7 @@ class BaseEstimator:
         if not self.initialized:
             self._initialize(rel, c, height_fn, use_p, use_v)
         else:
-            a_world = None if acc is None else R @ acc + self.gravity
+            a_world = None if acc is None else R.dot(acc) + self.gravity
             kf.predict(dt, a_world, c)
         heights = self._stance_heights(rel, c, height_fn)
         kf.update(rel, leg_v, c, heights, use_p, use_v)
@@ -246,15 +250,17 @@ class BaseEstimator:
         """
         kf, o = self.kf, self.options
         h = np.full(self.n_feet, np.nan)
+        td, trust = self._td_height, c.tolist()  # plain floats: four feet cost less than numpy's per-call overhead
+        feet = kf.feet if height_fn is not None else None
         for i in range(self.n_feet):
-            if c[i] <= MIN_TRUST:
-                self._td_height[i] = np.nan
+            if trust[i] <= MIN_TRUST:
+                td[i] = np.nan
                 continue
-            if height_fn is not None:
-                f = kf.feet[i]
-                h[i] = float(height_fn(f[0], f[1])) + o.foot_height_offset
+            if feet is not None:
+                x, y = feet[i, :2].tolist()
+                h[i] = float(height_fn(x, y)) + o.foot_height_offset
             else:
-                if np.isnan(self._td_height[i]):
-                    self._td_height[i] = kf.position[2] + rel[i, 2]
-                h[i] = self._td_height[i]
+                if math.isnan(td[i]):
+                    td[i] = kf.position[2] + rel[i, 2]
+                h[i] = td[i]
         return h

@@ -194,7 +194,7 @@ class LegKalmanFilter:
         if stance:
             c = trust[st]
             w = float(c.sum())
-            z[self._o_vel:self._o_vel + 3] = (c @ leg_velocity[st]) / w
+            z[self._o_vel:self._o_vel + 3] = c.dot(leg_velocity[st]) / w
             r[self._o_vel:self._o_vel + 3] = nz.leg_velocity ** 2 / w
             if hfeet:
                 z[self._o_h + hf] = heights[hf]
@@ -204,15 +204,16 @@ class LegKalmanFilter:
         if key[3]:
             z[self._o_ev:self._o_ev + 3] = external_velocity
         P = self.P
-        HP = H @ P
-        S = HP @ H.T
+        # ndarray.dot rather than @: numpy's matmul costs 2–3× more on matrices this small (measured)
+        HP = H.dot(P)
+        S = HP.dot(H.T)
         S.flat[::len(rows) + 1] += r[rows]
         _, X, info = lapack.dposv(S, HP)       # X = S⁻¹ H P, so K = P Hᵀ S⁻¹ = Xᵀ
         if info != 0:
             raise np.linalg.LinAlgError(
                 f"estimator innovation covariance is not positive definite (lapack info {info})")
-        self.x += X.T @ (z[rows] - H @ self.x)
-        P -= X.T @ HP
+        self.x += X.T.dot(z[rows] - H.dot(self.x))
+        P -= X.T.dot(HP)
         P += P.T                               # symmetrise (numpy buffers the overlapping transpose)
         P *= 0.5
 

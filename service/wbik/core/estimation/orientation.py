@@ -32,7 +32,7 @@ class MissingMeasurementError(ValueError):
 def quat_to_matrix(quat_xyzw: np.ndarray) -> np.ndarray:
     """R = world ← base of a quaternion (x y z w); normalised first."""
     q = np.asarray(quat_xyzw, dtype=float)
-    n = math.sqrt(float(q @ q))
+    n = math.sqrt(float(q.dot(q)))
     if not (n > 1e-9 and np.isfinite(n)):
         raise ValueError(f"quaternion {q!r} is not a rotation (norm {n})")
     R: np.ndarray = pin.Quaternion(q / n).toRotationMatrix()
@@ -80,16 +80,16 @@ class AttitudeFilter:
                 self.R = Rm
                 self.source = "imu" if quat_imu is not None else "external"
                 q = np.asarray(measured, dtype=float)
-                q = q / math.sqrt(float(q @ q))
+                q = q / math.sqrt(float(q.dot(q)))
                 self._quat = q if q[3] >= 0 else -q
             else:
-                R = self.R @ pin.exp3(np.asarray(gyro, float) * dt) if gyro is not None else self.R
+                R = self.R.dot(pin.exp3(np.asarray(gyro, float) * dt)) if gyro is not None else self.R
                 alpha = dt / (self.tau + dt)
-                self.R = R @ pin.exp3(alpha * pin.log3(R.T @ Rm))
+                self.R = R.dot(pin.exp3(alpha * pin.log3(R.T.dot(Rm))))
                 self.source = "filtered" if quat_imu is not None else "external"
             return self.R
         if self.R is not None and gyro is not None:
-            self.R = self.R @ pin.exp3(np.asarray(gyro, float) * dt)
+            self.R = self.R.dot(pin.exp3(np.asarray(gyro, float) * dt))
             self.source = "gyro"
             return self.R
         raise MissingMeasurementError(
