@@ -251,12 +251,12 @@ class BaseEstimator:
         kf, o = self.kf, self.options
         h = np.full(self.n_feet, np.nan)
         td, trust = self._td_height, c.tolist()  # plain floats: four feet cost less than numpy's per-call overhead
-        feet = kf.feet if height_fn is not None else None
+        feet = kf.feet
         for i in range(self.n_feet):
             if trust[i] <= MIN_TRUST:
                 td[i] = np.nan
                 continue
-            if feet is not None:
+            if height_fn is not None:
                 x, y = feet[i, :2].tolist()
                 h[i] = float(height_fn(x, y)) + o.foot_height_offset
             else:
