@@ -264,12 +264,12 @@ class QPBuilder:
     def cost(self) -> float:
         """½ Σ ‖W e‖² over the tracked tasks at the last fill (hard ones included, with their weights)."""
         we = self.WJe[: self.rows_tracked, self.nv]
-        total = 0.5 * float(we @ we)
+        total = 0.5 * float(we.dot(we))
         for f, _, bv in self._hard_views:
             for k, t in enumerate(f.tasks):
                 if t.tracked:
                     e = bv[f.task_rows(k)] * np.broadcast_to(t.weight, (f.dims[k],))
-                    total += 0.5 * float(e @ e)
+                    total += 0.5 * float(e.dot(e))
         return total
 
     def weighted_rows(self, tracked_only: bool = False) -> tuple[np.ndarray, np.ndarray]:

@@ -256,7 +256,7 @@ class Robot:
             q[sel] = j
         if self.floating:
             quat = q[3:7]
-            quat /= math.sqrt(float(quat @ quat))
+            quat /= math.sqrt(float(quat.dot(quat)))
         return q
 
     @functools.cached_property

@@ -35,7 +35,7 @@ class BaseFeedbackGains:
 
 
 def _clamp(x: np.ndarray, bound: float) -> np.ndarray:
-    n = float(np.sqrt(x @ x))
+    n = float(np.sqrt(x.dot(x)))
     return x if n <= bound else x * (bound / n)
 
 
@@ -49,7 +49,7 @@ def base_acceleration(gains: BaseFeedbackGains, position: ArrayLike, rotation: A
     dv = (np.zeros(3) if plan_velocity is None else np.asarray(plan_velocity, float)) - np.asarray(velocity, float)
     a = np.array([g.kp_xy * dp[0] + g.kv_xy * dv[0], g.kp_xy * dp[1] + g.kv_xy * dv[1],
                   g.kp_height * dp[2] + g.kd_height * dv[2]])
-    e_R = pin.log3(np.asarray(plan_rotation, float) @ np.asarray(rotation, float).T)
+    e_R = pin.log3(np.asarray(plan_rotation, float).dot(np.asarray(rotation, float).T))
     dw = ((np.zeros(3) if plan_omega is None else np.asarray(plan_omega, float))
           - (np.zeros(3) if omega is None else np.asarray(omega, float)))
     alpha = g.kp_attitude * e_R + g.kd_attitude * dw

@@ -114,7 +114,7 @@ class Feedforward:
         """
         r, m, d = self.robot, self.model, self.data
         q = np.asarray(q, dtype=float)
-        if q.shape != (r.nq,) or not math.isfinite(q @ q):
+        if q.shape != (r.nq,) or not math.isfinite(q.dot(q)):
             raise ValueError(f"q must be {r.nq} finite values")
         contacts = [True] * self.n_feet if contacts is None else [bool(c) for c in contacts]
         if len(contacts) != self.n_feet:
@@ -122,7 +122,7 @@ class Feedforward:
         o = self.options
         if o.velocity_terms:
             v = np.asarray(dq, dtype=float) if dq is not None else None
-            if v is None or v.shape != (r.nv,) or not math.isfinite(v @ v):
+            if v is None or v.shape != (r.nv,) or not math.isfinite(v.dot(v)):
                 raise ValueError(f"velocity_terms needs dq: {r.nv} finite values")
             gen = pin.nonLinearEffects(m, d, q, v)
         else:
@@ -152,10 +152,10 @@ class Feedforward:
             info = FeedforwardInfo("qp_failed", k, False, math.nan, math.nan, True, True,
                                    message=f"stance-force QP failed, gravity-only feedforward: {exc}")
             return self._finish(tau_g, kp, kd, forces, info)
-        tau = tau_g - J[:, self._iv].T @ res.forces.reshape(-1)
+        tau = tau_g - J[:, self._iv].T.dot(res.forces.reshape(-1))
         forces[stance] = res.forces
         e = res.residual
-        fr, tr = math.sqrt(e[:3] @ e[:3]), math.sqrt(e[3:] @ e[3:])
+        fr, tr = math.sqrt(e[:3].dot(e[:3])), math.sqrt(e[3:].dot(e[3:]))
         balanced = max(fr, tr / self.length) <= o.balance_tolerance * self.weight
         info = FeedforwardInfo("ok" if balanced else "unbalanced", k, balanced, fr, tr, res.solver_called, False,
                                message="" if balanced else "no distribution inside the friction cones balances the "
@@ -201,11 +201,11 @@ class Feedforward:
                 raise ValueError("base_acceleration must be 6 finite values (linear, angular; world)")
             pin.ccrba(m, d, q, self._zero_v)
             F += self.mass * a[:3]
-            T += d.Ig.inertia @ a[3:]
+            T += d.Ig.inertia.dot(a[3:])
         com = pin.centerOfMass(m, d, q, False)
         R = pin.Quaternion(q[3:7]).toRotationMatrix()
-        Fb = R.T @ F
-        cb = R.T @ (com - q[0:3])
+        Fb = R.T.dot(F)
+        cb = R.T.dot(com - q[0:3])
         # cb × Fb (np.cross costs ~10 µs)
         cross = (cb[1] * Fb[2] - cb[2] * Fb[1], cb[2] * Fb[0] - cb[0] * Fb[2], cb[0] * Fb[1] - cb[1] * Fb[0])
-        return np.concatenate([Fb, R.T @ T + np.array(cross)])
+        return np.concatenate([Fb, R.T.dot(T) + np.array(cross)])

@@ -127,23 +127,23 @@ class StanceForceQP:
         tilted = any(C is not None for C in frames)
         if tilted:
             for i, C in enumerate(frames):
-                AC[:, 3 * i:3 * i + 3] = A[:, 3 * i:3 * i + 3] if C is None else A[:, 3 * i:3 * i + 3] @ C
+                AC[:, 3 * i:3 * i + 3] = A[:, 3 * i:3 * i + 3] if C is None else A[:, 3 * i:3 * i + 3].dot(C)
         else:
             AC[:] = A
         Ah = self.dw[:, None] * AC
-        P = Ah.T @ Ah
+        P = Ah.T.dot(Ah)
         P.flat[::n + 1] += o.regularization
         P *= 2.0
-        c = (-2.0 / s) * (Ah.T @ (self.dw * b))
+        c = (-2.0 / s) * Ah.T.dot(self.dw * b)
         # shortcut: the unconstrained minimiser, when it satisfies the cones and bounds
         _, x, info = lapack.dposv(P, -c)
-        solver_called = not (info == 0 and (Gall @ x <= hall).all())
+        solver_called = not (info == 0 and (Gall.dot(x) <= hall).all())
         if solver_called:
             x = self._solve(P, c, G, h, lb, ub)
         f = s * x.reshape(k, 3)
         if tilted:
-            f = np.array([fh if C is None else C @ fh for C, fh in zip(frames, f)])
-        return StanceForceResult(f, A @ f.reshape(-1) - b, solver_called)
+            f = np.array([fh if C is None else C.dot(fh) for C, fh in zip(frames, f)])
+        return StanceForceResult(f, A.dot(f.reshape(-1)) - b, solver_called)
 
 
 __all__ = ["DEFAULT_BACKEND", "QPError", "StanceForceOptions", "StanceForceQP", "StanceForceResult"]

@@ -138,7 +138,7 @@ class WalkingController:
     def _nominal_footholds(self, x: float, y: float, yaw: float) -> np.ndarray:
         c, s = math.cos(yaw), math.sin(yaw)
         R = np.array([[c, -s], [s, c]])
-        xy = np.array([x, y]) + self.nominal_offsets @ R.T
+        xy = np.array([x, y]) + self.nominal_offsets.dot(R.T)
         return np.array([[px, py, self.ground.height(px, py)] for px, py in xy])
 
     def _fit_plane(self, x: float, y: float, yaw: float) -> np.ndarray:
@@ -153,7 +153,7 @@ class WalkingController:
         c, s = math.cos(yaw), math.sin(yaw)
         off = self.nominal_offsets
         heights = [self.ground.height(x + c * u - s * w, y + s * u + c * w) for u, w in off]
-        plane: np.ndarray = self._plane_pinv @ np.array(heights)
+        plane: np.ndarray = self._plane_pinv.dot(np.array(heights))
         if isinstance(self.terrain, FlatTerrain):
             self._flat_plane = plane
         return plane
@@ -164,7 +164,7 @@ class WalkingController:
         roll_t, pitch_t = 0.0, 0.0
         if self.options.follow_terrain_attitude:
             pitch_t, roll_t = -math.atan(su), math.atan(sw)
-        R = _rot_rpy(0.0, 0.0, b.yaw) @ _rot_rpy(roll_t + b.roll, pitch_t + b.pitch, 0.0)
+        R = _rot_rpy(0.0, 0.0, b.yaw).dot(_rot_rpy(roll_t + b.roll, pitch_t + b.pitch, 0.0))
         return pin.SE3(R, np.array([b.x, b.y, h0 + b.height]))
 
     def _settle(self, q: np.ndarray) -> np.ndarray:
@@ -279,7 +279,7 @@ class WalkingController:
                 leg = self.scheduler.legs[i]
                 x, y, yaw = self.base.predict(leg.swing_duration)
                 cy, sy = math.cos(yaw), math.sin(yaw)
-                hip = np.array([x, y]) + np.array([[cy, -sy], [sy, cy]]) @ self.nominal_offsets[i]
+                hip = np.array([x, y]) + np.array([[cy, -sy], [sy, cy]]).dot(self.nominal_offsets[i])
                 end = foothold(hip, v_world, v_cmd, b.wz, g.stance_duration, b.height, self.ground, o.footholds)
                 start = self.stance_points[i].copy() if est is None else est.feet_kinematic[i].copy()
                 top = self.ground.max_height_along(start, end)
@@ -327,7 +327,7 @@ class WalkingController:
     @staticmethod
     def _corrected(pose: pin.SE3, dh: float, drp: np.ndarray) -> pin.SE3:
         """The base target raised by ``dh`` and tilted by (roll, pitch) ``drp`` about its own axes."""
-        R = pose.rotation @ _rot_rpy(float(drp[0]), float(drp[1]), 0.0)
+        R = pose.rotation.dot(_rot_rpy(float(drp[0]), float(drp[1]), 0.0))
         return pin.SE3(R, pose.translation + np.array([0.0, 0.0, dh]))
 
     def _motor(self, q_prev: np.ndarray, dt: float, contacts: list[bool], measurement: Measurement | None,

@@ -172,7 +172,7 @@ class Feedback:
         if est is not None and plan_pose is not None:
             R = est.rotation
             accel = base_acceleration(self.options.base_gains, est.position, R,
-                                      est.linear_velocity, R @ est.angular_velocity,
+                                      est.linear_velocity, R.dot(est.angular_velocity),
                                       plan_pose.translation, plan_pose.rotation, plan_velocity_world, None)
         normals = None if terrain is None or getattr(terrain, "name", "") == "flat" else terrain  # None: +z everywhere
         tau, kp, kd, _, info = self.feedforward.compute(q, None, contacts, normals, None, accel)

@@ -129,7 +129,7 @@ class TrackingIK:
         b = self.base
         b.target = base_prev
         b.feedforward = np.concatenate([base_next.translation - base_prev.translation,
-                                        pin.log3(base_next.rotation @ base_prev.rotation.T)])
+                                        pin.log3(base_next.rotation.dot(base_prev.rotation.T))])
         b.gain = kdt
         step = self.solver.step(q, dt)
         info = StepInfo(bounded=step.solver_called, failed=step.failed, message=step.message)
