@@ -32,6 +32,7 @@ conditions hold with zero multipliers and Δq* *is* the QP's solution: no solver
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -137,7 +138,9 @@ class QPBuilder:
         f0 = self.soft[0] if self.soft else None
         self._res_simple = (f0 is not None and f0.tasks == self.tracked and not self.hard)
         self._shaped = False
-        self._weights_version = -1
+        self._weights_version = -1         # of w as a whole (-1: refresh at the next fill)
+        self._task_weights_version = -1    # of _w_tasks, the rows' weights with every task on
+        self._w_tasks = np.zeros(self.rows_tasks)
         self.config: Configuration | None = None
         # what fill() runs, bound once: the fillers and views, the weight column, M's left factor
         self._fills: list[_Fill] = [(f.fill, Jv, ev) for f, Jv, ev in self._views]
@@ -161,12 +164,21 @@ class QPBuilder:
 
     # -- weights --------------------------------------------------------------------------------
     def _refresh_weights(self) -> None:
-        for f, a, b in self._soft_rows:
-            self.w[a:b] = f.row_weights()
-            for k, t in enumerate(f.tasks):
-                if id(t) in self._disabled:
-                    self.w[a:b][f.task_rows(k)] = 0.0
-        self.w[self.rows_tasks:] = np.sqrt(self.damping)
+        # The tasks' row weights are rebuilt only when a weight changed (Task.weights_version); a
+        # task switched off or on (the solve's polishing pass, twice a solve) only copies them back
+        # and zeroes its rows: rebuilding them cost a tenth of a Go1 stance solve (measured).
+        if self._task_weights_version != Task.weights_version:
+            for f, a, b in self._soft_rows:
+                self._w_tasks[a:b] = f.row_weights()
+            self._task_weights_version = Task.weights_version
+        w = self.w
+        w[: self.rows_tasks] = self._w_tasks
+        if self._disabled:
+            for f, a, b in self._soft_rows:
+                for k, t in enumerate(f.tasks):
+                    if id(t) in self._disabled:
+                        w[a:b][f.task_rows(k)] = 0.0
+        w[self.rows_tasks:] = math.sqrt(self.damping)
         self._weights_version = Task.weights_version
 
     def set_enabled(self, task: Task, enabled: bool) -> None:
