@@ -270,7 +270,13 @@ def _seed(robot: Robot, seed: common_pb2.Configuration, rid: str) -> tuple[np.nd
     return q, note
 
 
-_FOOT_FIELDS = [(f"feet[{k}].position", f"feet[{k}].weight") for k in range(32)]
+def _bad_frame(robot: Robot, frame: str, twice: bool, k: int, rid: str) -> None:
+    if twice:
+        raise RequestError(Code.ERROR_CODE_INVALID_ARGUMENT, f"frame {frame!r} has two targets",
+                           f"feet[{k}].frame", rid)
+    raise RequestError(Code.ERROR_CODE_UNKNOWN_FRAME,
+                       f"robot {robot.name!r} has no frame {frame!r}; its feet are {list(robot.feet)}",
+                       f"feet[{k}].frame", rid)
 
 
 def request_to_problem(robot: Robot, req: solve_pb2.SolveRequest,
@@ -289,32 +295,36 @@ def request_to_problem(robot: Robot, req: solve_pb2.SolveRequest,
                            f"this service solves for {robot.name!r}, not {req.robot!r}", "robot", rid)
     feet: list[FrameTarget] = []
     seen: set[str] = set()
+    m, wmax, array = MAX_COORDINATE, MAX_WEIGHT, np.array
     for k, t in enumerate(req.feet):
         frame = t.frame
-        if not robot.has_frame(frame):
-            raise RequestError(Code.ERROR_CODE_UNKNOWN_FRAME,
-                               f"robot {robot.name!r} has no frame {frame!r}; its feet are {list(robot.feet)}",
-                               f"feet[{k}].frame", rid)
-        if frame in seen:
-            raise RequestError(Code.ERROR_CODE_INVALID_ARGUMENT,
-                               f"frame {frame!r} has two targets", f"feet[{k}].frame", rid)
+        if frame in seen or not robot.has_frame(frame):
+            _bad_frame(robot, frame, frame in seen, k, rid)
         seen.add(frame)
-        fields = _FOOT_FIELDS[k] if k < len(_FOOT_FIELDS) else (f"feet[{k}].position", f"feet[{k}].weight")
-        feet.append(FrameTarget(frame, _vec3(t.position, fields[0], rid), _weight(t.weight, fields[1], rid)))
+        p = t.position
+        x, y, z, w = p.x, p.y, p.z, t.weight
+        # plain comparisons for the common case (False for NaN); the helpers say what is wrong
+        if not (-m <= x <= m and -m <= y <= m and -m <= z <= m):
+            _vec3(p, f"feet[{k}].position", rid)  # raises
+        if not 0.0 < w <= wmax:
+            w = _weight(w, f"feet[{k}].weight", rid)
+        feet.append(FrameTarget(frame, array((x, y, z)), w))
     base = None
-    if req.HasField("base") and not robot.floating:
-        raise RequestError(Code.ERROR_CODE_INVALID_ARGUMENT,
-                           f"robot {robot.name!r} has a fixed base: no base target", "base", rid)
     if req.HasField("base"):
-        pos = _vec3(req.base.pose.position, "base.pose.position", rid)
-        quat = _quat(req.base.pose.orientation, "base.pose.orientation", rid)
+        if not robot.floating:
+            raise RequestError(Code.ERROR_CODE_INVALID_ARGUMENT,
+                               f"robot {robot.name!r} has a fixed base: no base target", "base", rid)
+        b = req.base
+        pose = b.pose
+        pos = _vec3(pose.position, "base.pose.position", rid)
+        quat = _quat(pose.orientation, "base.pose.orientation", rid)
         base = BaseTarget(pos, quat if quat is not None else np.array([0.0, 0.0, 0.0, 1.0]),
-                          _weight(req.base.weight, "base.weight", rid))
+                          _weight(b.weight, "base.weight", rid))
     if not feet and base is None:
         raise RequestError(Code.ERROR_CODE_INVALID_ARGUMENT,
                            "nothing to solve: give at least one foot target or a base target", "feet", rid)
     options = memo.options(req.options, rid) if memo is not None else _validate_options(req.options, rid)
-    seed, note = _seed(robot, req.seed, rid)
+    seed, note = _seed(robot, req.seed, rid) if req.HasField("seed") else (None, "")
     problem = IKProblem(feet=feet, base=base, seed=seed, options=options)
     _check_against_robot(robot, problem, rid)
     return problem, note
