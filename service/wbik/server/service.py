@@ -29,6 +29,7 @@ from .cpu_latency import CpuLatency
 from .errors import Code, RequestError
 from .info import InfoHandler
 from .mcaplog import McapLog
+from .undeclare import undeclare
 
 log = logging.getLogger("wbik.service")
 
@@ -232,20 +233,12 @@ class IKService:
 
     def _withdraw(self) -> None:
         token, self._token = self._token, None
-        if token is not None:
-            try:
-                token.undeclare()
-            except Exception:  # the session is already closed: the token went with it
-                pass
+        undeclare(token)
 
     def close(self) -> None:
         if self._stopping.is_set():
             return
         self._stopping.set()
         self._withdraw()
-        try:
-            self._info.undeclare()
-            self._queryable.undeclare()
-        except Exception:  # the session may already be closed
-            pass
+        undeclare(self._info, self._queryable)
         self._worker.join(timeout=5)

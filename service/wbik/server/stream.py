@@ -78,6 +78,7 @@ from .codec import stamp_ns
 from .cpu_latency import CpuLatency
 from .mcaplog import McapLog
 from .measurement_codec import MeasurementDecoder, MeasurementError
+from .undeclare import undeclare
 
 log = logging.getLogger("wbik.stream")
 
@@ -394,11 +395,7 @@ class StreamService:
 
     def _withdraw(self) -> None:
         token, self._token = self._token, None
-        if token is not None:
-            try:
-                token.undeclare()
-            except Exception:  # the session is already closed: the token went with it
-                pass
+        undeclare(token)
 
     # -- the control loop ---------------------------------------------------------------------
     def _tick_inputs(self, now: float) -> TickInputs:
@@ -647,11 +644,7 @@ class StreamService:
         self._wake.set()
         self._thread.join(timeout=5)
         self._withdraw()
-        for h in (*self._subs, *self._matching, self._pub_joints, self._pub_state):
-            try:
-                h.undeclare()
-            except Exception:
-                pass
+        undeclare(*self._subs, *self._matching, self._pub_joints, self._pub_state)
 
 
 def _vec(v, a) -> None:
