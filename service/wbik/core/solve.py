@@ -31,6 +31,7 @@ the iterative backends, whose last bits vary between solver objects).
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -183,7 +184,7 @@ def _iterate(solver: IKSolver, regularisers: list[Task], q: np.ndarray,
             break
         try:
             dq = solver.direction()  # at the last fill, which is at q
-            if not np.all(np.isfinite(dq)):
+            if not math.isfinite(np.add.reduce(dq)):  # a NaN or an infinity anywhere (as IKSolver.step)
                 raise ArithmeticError("the step is not finite")
         except _STEP_ERRORS as exc:
             q, res, cost = best
