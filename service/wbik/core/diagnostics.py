@@ -24,6 +24,7 @@ values), so it depends on the leg's own joints only.
 
 from __future__ import annotations
 
+import math
 import threading
 from typing import NamedTuple
 
@@ -126,10 +127,9 @@ def leg_diagnostics(robot: Robot, q: np.ndarray, data: pin.Data | None = None) -
         values = np.linalg.svd(stack.take(stacked.gather), compute_uv=False)  # one batched SVD, (legs, k)
         if values.shape[1] == 0:
             return [LegDiagnostics(f, 1.0, 0.0, True) for f in robot.feet]
-        s_max, s_min = values[:, 0], values[:, -1]
-        near = (s_min < NEAR_SINGULAR_RATIO * s_max) | (s_max == 0.0)
-        return [LegDiagnostics(*row) for row in zip(robot.feet, values.prod(axis=1).tolist(),
-                                                    s_min.tolist(), near.tolist())]
+        # on plain floats: a handful of legs cost less than numpy's per-call overhead (profiled)
+        return [LegDiagnostics(foot, math.prod(s), s[-1], s[-1] < NEAR_SINGULAR_RATIO * s[0] or s[0] == 0.0)
+                for foot, s in zip(robot.feet, values.tolist())]
     out = []
     for foot in robot.feet:
         s = singular_values(leg_jacobian(robot, data, foot))
