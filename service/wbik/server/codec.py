@@ -13,7 +13,7 @@ from google.protobuf.message import DecodeError
 
 from wbik.core import IKResult, Robot, available_backends
 from wbik.core.methods import METHOD_NAMES
-from wbik.core.problem import BaseTarget, FrameTarget, IKOptions, IKProblem
+from wbik.core.problem import BaseTarget, FrameTarget, IKOptions, IKProblem, SolveStatus
 from wbik.v1 import common_pb2, solve_pb2
 
 from .errors import Code, RequestError
@@ -29,9 +29,9 @@ MAX_WEIGHT = 1e4                # task weights and options.posture_weight
 METHODS = METHOD_NAMES          # the core's: qp, pinv, weighted_pinv, dls, ...
 
 _STATUS = {
-    "CONVERGED": solve_pb2.SOLVE_STATUS_CONVERGED,
-    "MAX_ITERATIONS": solve_pb2.SOLVE_STATUS_MAX_ITERATIONS,
-    "UNREACHABLE": solve_pb2.SOLVE_STATUS_UNREACHABLE,
+    SolveStatus.CONVERGED: solve_pb2.SOLVE_STATUS_CONVERGED,
+    SolveStatus.MAX_ITERATIONS: solve_pb2.SOLVE_STATUS_MAX_ITERATIONS,
+    SolveStatus.UNREACHABLE: solve_pb2.SOLVE_STATUS_UNREACHABLE,
 }
 
 
@@ -345,6 +345,7 @@ class ReplyEncoder:
         self._msg = msg = solve_pb2.SolveReply(robot=robot.name)
         msg.joint_names.extend(robot.joint_names)
         self._base = (msg.base.position, msg.base.orientation) if robot.floating else None
+        self._joints = robot.q_sel  # a slice when the joints are contiguous in q: a view, no gather
         self._residual_names: tuple[str, ...] = ()
         self._residuals: list = []
         self._feet: tuple[str, ...] = ()
@@ -353,7 +354,7 @@ class ReplyEncoder:
     def encode(self, req: solve_pb2.SolveRequest, result: IKResult, note: str = "") -> bytes:
         msg, q = self._msg, result.q
         msg.request_id = req.request_id
-        msg.status = _STATUS[result.status.name]
+        msg.status = _STATUS[result.status]
         msg.iterations = result.iterations
         msg.restarts = result.restarts
         msg.cost = result.cost
@@ -362,7 +363,7 @@ class ReplyEncoder:
         residuals = result.residuals
         msg.max_residual = max(residuals.values(), default=0.0)
         msg.message = "; ".join(m for m in (result.message, note) if m)
-        msg.joint_positions[:] = q[self.robot.idx_q].tolist()
+        msg.joint_positions[:] = q[self._joints].tolist()
         if self._base is not None:
             p, o = self._base
             x, y, z, qx, qy, qz, qw = q[:7].tolist()

@@ -76,7 +76,8 @@ class SolveHandler:
                 self._check_workspace(problem, req.request_id)
             result = self.solver.solve_problem(problem)
             out = self.encoder.encode(req, result, note)
-            self._tap("reply", solve_pb2.SolveReply, out, time.time_ns(), stamp, taps)
+            if self.mcap is not None:
+                self._tap("reply", solve_pb2.SolveReply, out, time.time_ns(), stamp, taps)
             return True, out
         except RequestError as err:
             if req is not None and not err.request_id:
