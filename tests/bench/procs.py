@@ -11,7 +11,8 @@ roles:
   wbik     N wbik services (one per namespace)       --listen EP | --connect EP [--mode client|peer] [--robots N]
   [--prefix P] [--log DIR] [--stream-rate HZ] [--busy-poll-us US]
   bare     a queryable answering fixed bytes         --listen EP | --connect EP [--reply-size B] [--handler
-  channel|callback|direct] [--busy-poll-us US]
+  channel|callback|direct] [--busy-poll-us US] [--delay-us US] [--handle]  (--delay-us: busy-loop that long before
+  each answer; --handle: answer with the service's request path, no log, a SolveReply)
   client   one thread per key, one get at a time     --connect EP --keys K1,K2 [--n N] [--duration S] [--rate HZ]
   [--busy-wait-us US]
   streamer base commands in, setpoints/state out     --connect EP [--namespace NS] [--cmd-rate HZ] [--duration S]
