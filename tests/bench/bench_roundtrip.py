@@ -16,7 +16,11 @@ All of them are timed by one client process, in blocks of 100 taken in a fresh r
 round, so the speed drift of a shared VM (up to 2× over minutes here) falls on every series alike.
 The target's series run first, with only their servers alive; the variants (log off, log without
 visuals, service not polling, a solve served over a pipe, the solve right after a bare get) then
-run together, next to the default service again, and are compared within their group.
+run together, next to the default service again, and are compared within their group. In that
+group the service's request path (``SolveHandler``, no log) is also served by a bare queryable
+that stamps each answer with when the query reached its Python and when the answer was ready: the
+legs of that round trip (to the server, in it, back) are set next to the same legs of a stamped
+bare get and to the request path in process, which says where the overhead over the budget goes.
 
 One request at a time. Targets (default ``wbik serve``, plain client): p50(round trip) ≤
 p50(bare get) + p50(solve) + 150 µs; p99 ≤ 1.5 ms.
@@ -104,6 +108,10 @@ SERVERS = {
     "serve-nopoll": ("serve", ["--", "--log-dir", "{logdir}", "--busy-poll-us", "0"]),
     # the in-process assembly (ServiceApp), one process
     "wbik-nolog": ("wbik", []),
+    # stamped (the legs of each round trip): the bare answer, and the service's request path (no log,
+    # no stream, no supervisor) served by the same bare queryable
+    "bare-stamps": ("bare", ["--reply-size", "{reply_size}", "--stamps"]),
+    "bare-handle": ("bare", ["--handle", "--stamps"]),
 }
 
 
@@ -179,6 +187,10 @@ def run(args) -> list[dict]:
         {"name": "pipe", "kind": "pipe", "server_poll_us": DEFAULT_BUSY_POLL_S * 1e6, "wait_us": 0},
         {"name": "pipe-solve", "kind": "pipe", "solve": True,
          "server_poll_us": DEFAULT_BUSY_POLL_S * 1e6, "wait_us": 0},
+        # where the round trip goes: the request path in process, and served by a bare queryable, stamped
+        {"name": "handle-2", "kind": "handle"},
+        {"name": "bare-stamps", "kind": "get", "server": "bare-stamps", "wait_us": 0, "stamps": True},
+        {"name": "bare-handle", "kind": "get", "server": "bare-handle", "wait_us": 0, "stamps": True},
     ]
     got.update(measure_interleaved(variants, n // 2, duration, progress=args.progress, reply_size=reply_size))
     lat = {k: v["lat_us"] for k, v in got.items()}
@@ -231,8 +243,34 @@ def run(args) -> list[dict]:
                          anchors={"p50": {"name": "solve in process, back to back", "value": s2["p50"]}})
     rows += latency_rows(sec, "one byte to another process and back over a pipe (no Zenoh)",
                          lat["pipe"], keys=("p50", "p99"), plot=False)
+    rows += _legs_rows(sec, got, s2["p50"])
     rows += latency_rows(sec, "the stance solve served by another process over a pipe (no Zenoh, no codec)",
                          lat["pipe-solve"], keys=("p50", "p99"), plot=False,
                          anchors={"p50": {"name": "pipe + solve in process",
                                           "value": pct(lat["pipe"])["p50"] + s2["p50"]}})
+    return rows
+
+
+def _legs_rows(sec: str, got: dict, solve_p50: float) -> list[dict]:
+    """Where a round trip goes: the request path served by a bare queryable (no log, no stream, no
+    supervisor) next to the bare answer, each leg from the server's stamps (p50 of each leg)."""
+    import numpy as np
+
+    bare, served = np.array(got["bare-stamps"]["legs_us"]), np.array(got["bare-handle"]["legs_us"])
+    if not len(bare) or not len(served):
+        raise RuntimeError("the stamped series recorded no legs")
+    b50, s50 = np.median(bare, axis=0), np.median(served, axis=0)
+    h50 = pct(got["handle-2"]["lat_us"])["p50"]
+    rows = latency_rows(sec, "[where it goes] the request path served by a bare queryable (no log, stream, supervisor)",
+                        got["bare-handle"]["lat_us"], keys=("p50", "p99"), plot=False,
+                        anchors={"p50": {"name": "stamped bare get p50 + request path in process p50",
+                                         "value": pct(got["bare-stamps"]["lat_us"])["p50"] + h50}})
+    for k, leg in enumerate(("to the server's Python", "in the server (decode, validate, solve, encode)",
+                             "from the answer to the client")):
+        anchor = ({"name": "the request path in process", "value": h50} if k == 1
+                  else {"name": "bare get, same leg", "value": float(b50[k])})
+        rows.append({"section": sec, "metric": f"p50 leg {leg}, request path served", "value": float(s50[k]),
+                     "unit": "us", "anchor": anchor})
+    rows.append({"section": sec, "metric": "p50 request path in process − solve in process (same group)",
+                 "value": h50 - solve_p50, "unit": "us"})
     return rows

@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import struct
 import subprocess
 import sys
 import threading
@@ -140,17 +141,20 @@ def role_wbik(args) -> int:
     return 0
 
 
+_STAMPS = struct.Struct("<qq")  # bare --stamps: the reply's attachment
+
+
 def role_bare(args) -> int:
     session = zenoh.open(_conf(args, "client" if args.connect else "router"))
     key = args.key
     answer = bytes(args.reply_size)
 
-    def on_query(query) -> None:
+    def answer_of(query) -> bytes:
         if args.delay_us:  # work as long as a solve first (a busy loop, holding the GIL as a solve does)
             t_end = time.perf_counter() + args.delay_us * 1e-6
             while time.perf_counter() < t_end:
                 pass
-        query.reply(key, answer)
+        return answer
 
     if args.handle:  # the service's request path (no log) instead of fixed bytes
         from wbik.core import load_robot
@@ -158,9 +162,18 @@ def role_bare(args) -> int:
 
         handle = SolveHandler(load_robot("go1")).handle
 
-        def on_query(query) -> None:
-            ok, out = handle(query.payload.to_bytes() if query.payload is not None else b"", time.time_ns())
-            query.reply(key, out)
+        def answer_of(query) -> bytes:
+            return handle(query.payload.to_bytes() if query.payload is not None else b"", time.time_ns())[1]
+
+    def on_query(query) -> None:
+        if not args.stamps:
+            query.reply(key, answer_of(query))
+            return
+        # when the query reached Python and when its answer was ready (CLOCK_MONOTONIC, as the
+        # client's perf_counter: the two ends' clocks are the same clock on one Linux machine)
+        t_in = time.perf_counter_ns()
+        out = answer_of(query)
+        query.reply(key, out, attachment=_STAMPS.pack(t_in, time.perf_counter_ns()))
 
     if args.handler == "channel":
         from wbik_client.protocol import receive
@@ -279,12 +292,13 @@ def role_mix(args) -> int:
     ``--plan`` is a JSON object: ``{"series": [...], "n": N, "block": B, "duration": S, "seed": K,
     "rate": HZ}`` (``rate``, optional: one sample per 1/HZ s instead of back to back);
     a series is ``{"name", "kind": "solve" | "handle" | "get", "connect": EP, "key": K,
-    "wait_us": W, "parse": bool}``: ``solve`` is the core's solve of the stance problem in this
+    "wait_us": W, "parse": bool, "stamps": bool}``: ``solve`` is the core's solve of the stance problem in this
     process, ``handle`` the service's request path in this process (no transport, no log), ``get``
     a Zenoh get waited for with a ``wait_us`` busy-poll (0: block at once). A ``solve`` with a
     ``connect`` and ``key`` first makes an untimed get there, so the timed solve starts with the
-    caches a network round has left, as a solve inside a service does. Each round runs one block
-    of every series, in a fresh random order.
+    caches a network round has left, as a solve inside a service does. A ``get`` with ``stamps``
+    (a ``bare --stamps`` server) also records its legs: to the server's Python, in it, and back.
+    Each round runs one block of every series, in a fresh random order.
     """
     import numpy as np
     from harness import stance_request
@@ -344,7 +358,12 @@ def role_mix(args) -> int:
         t0 = time.perf_counter_ns()
         rep = fetch(s, payload)
         t1 = time.perf_counter_ns()
-        return t1 - t0, (rep.ok.payload.to_bytes() if rep is not None and rep.ok is not None else b"")
+        if rep is None or rep.ok is None:
+            return t1 - t0, b""
+        if s.get("stamps") and rep.ok.attachment is not None:
+            t_in, t_out = _STAMPS.unpack(rep.ok.attachment.to_bytes())
+            legs.append((s["name"], (t_in - t0) / 1000, (t_out - t_in) / 1000, (t1 - t_out) / 1000))
+        return t1 - t0, rep.ok.payload.to_bytes()
 
     def fetch(s, payload: bytes):
         """One Zenoh get of series s: its first reply, or None."""
@@ -354,7 +373,8 @@ def role_mix(args) -> int:
         except zenoh.ZError:
             return None
 
-    out = {s["name"]: {"lat_us": [], "solve_us": [], "cpu_us": [], "errors": 0} for s in series}
+    out = {s["name"]: {"lat_us": [], "solve_us": [], "cpu_us": [], "legs_us": [], "errors": 0} for s in series}
+    legs: list = []  # (series, to the server, in the server, back), from a server's stamps
     for s in series:  # every key answers before anything is timed
         deadline = time.monotonic() + 20
         while s["kind"] == "get" and time.monotonic() < deadline:
@@ -380,7 +400,10 @@ def role_mix(args) -> int:
                 i += 1
                 req.request_id = f"mix-{i}"
                 req.client_stamp.FromNanoseconds(time.time_ns())
+                legs.clear()
                 dt, data = once(s, req.SerializeToString())
+                if legs:
+                    o["legs_us"].append(legs[0][1:])
                 if data is None or data:
                     o["lat_us"].append(dt / 1000)
                     if data and s.get("parse"):  # the service's own solve time (outside the timing)
@@ -558,6 +581,8 @@ def main(argv=None) -> int:
     sub.choices["bare"].add_argument("--reply-size", type=int, default=488)
     sub.choices["bare"].add_argument("--delay-us", type=float, default=0.0,
                                      help="busy-loop this long before each answer (a stand-in for a solve)")
+    sub.choices["bare"].add_argument("--stamps", action="store_true",
+                                     help="attach when each query reached Python and when its answer was ready")
     sub.choices["bare"].add_argument("--handle", action="store_true",
                                      help="answer with the service's request path (SolveHandler, no log)")
     sub.choices["bare"].add_argument("--handler", choices=["channel", "callback", "direct"], default="channel")
