@@ -361,7 +361,7 @@ class ReplyEncoder:
         msg.solve_time_us = result.solve_time_s * 1e6
         msg.solve_cpu_us = result.cpu_time_s * 1e6
         residuals = result.residuals
-        msg.max_residual = max(residuals.values(), default=0.0)
+        msg.max_residual = result.max_residual
         msg.message = "; ".join(m for m in (result.message, note) if m)
         msg.joint_positions[:] = q[self._joints].tolist()
         if self._base is not None:
