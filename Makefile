@@ -8,7 +8,7 @@ PROTOS := $(wildcard schemas/wbik/v1/*.proto)
 
 .PHONY: demo test lint bench proto clean-venv serve
 
-$(STAMP): requirements.lock pyproject.toml service/wbik/core/kernel/step.c
+$(STAMP): requirements.lock pyproject.toml $(wildcard service/wbik/core/kernel/*.[ch])
 	@$(PYTHON) -c 'import sys; assert sys.version_info[:2] == (3, 11), "wbik needs Python 3.11, found " + sys.version' 
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet -r requirements.lock

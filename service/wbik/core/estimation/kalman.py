@@ -30,6 +30,11 @@ Update: S = H P Hᵀ + R_n, K = P Hᵀ S⁻¹, x ← x + K (z − H x), P ← P 
 Observability: v and the base height are observable from the legs (and the terrain); the
 horizontal position is not — p_xy and the feet drift together, as a random walk whose covariance
 the filter reports.
+
+Predict and update run in the compiled kernel (``wbik/core/kernel/kalman.c``) when it is built, in
+one call each instead of some fifteen numpy calls; ``native=False`` (or ``WBIK_KERNEL=0``) takes the
+numpy path below. The prediction is the same to the bit; the update's fused leg velocity and its
+products with the gain agree to rounding (tests/test_kalman_kernel.py).
 """
 
 from __future__ import annotations
@@ -38,6 +43,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import lapack
+
+from .. import kernel
 
 
 @dataclass
@@ -68,7 +75,8 @@ MIN_TRUST = 1e-3
 
 
 class LegKalmanFilter:
-    def __init__(self, n_feet: int, noise: KalmanNoise | None = None):
+    def __init__(self, n_feet: int, noise: KalmanNoise | None = None, *, native: bool = True):
+        self._k = kernel.kalman if native else None  # the compiled predict/update, or None: numpy
         self.noise = noise or KalmanNoise()
         self.noise.validate()
         nz = self.noise
@@ -102,6 +110,8 @@ class LegKalmanFilter:
         self._r[:3 * n] = nz.kinematics ** 2
         self._r[self._o_ep:self._o_ep + 3] = nz.external_position ** 2
         self._r[self._o_ev:self._o_ev + 3] = nz.external_velocity ** 2
+        # the variances fixed here, as the kernel takes them: kinematics, external position and velocity
+        self._var_fixed = (nz.kinematics ** 2, nz.external_position ** 2, nz.external_velocity ** 2)
         self._rows_feet = np.arange(3 * n)
         self._rows_vel = self._o_vel + np.arange(3)
         self._rows_ep = self._o_ep + np.arange(3)
@@ -143,14 +153,6 @@ class LegKalmanFilter:
     def predict(self, dt: float, acceleration: np.ndarray | None, trust: np.ndarray) -> None:
         """Advance by dt with the world acceleration a (None: constant velocity, σ_a inflated)."""
         n, x, P = self.noise, self.x, self.P
-        if acceleration is not None:
-            x[0:3] += x[3:6] * dt + (0.5 * dt * dt) * acceleration
-            x[3:6] += acceleration * dt
-        else:
-            x[0:3] += x[3:6] * dt
-        # P ← F P Fᵀ: the p rows, then the p columns, gain dt × the v ones
-        P[0:3, :] += dt * P[3:6, :]
-        P[:, 0:3] += dt * P[:, 3:6]
         key = (dt, acceleration is not None)
         if key != self._q_key:
             sa = n.acceleration if acceleration is not None else n.acceleration_missing
@@ -159,6 +161,17 @@ class LegKalmanFilter:
             q[3:6] = sa * sa * dt
             q[6:] = (n.foot_stance ** 2 + n.foot_swing ** 2) * dt
             self._q_base, self._q_key = q.copy(), key
+        if self._k is not None:
+            self._k.predict(x, P, dt, acceleration, self._q_base, n.foot_swing ** 2 * dt, trust)
+            return
+        if acceleration is not None:
+            x[0:3] += x[3:6] * dt + (0.5 * dt * dt) * acceleration
+            x[3:6] += acceleration * dt
+        else:
+            x[0:3] += x[3:6] * dt
+        # P ← F P Fᵀ: the p rows, then the p columns, gain dt × the v ones
+        P[0:3, :] += dt * P[3:6, :]
+        P[:, 0:3] += dt * P[:, 3:6]
         q = self._q
         q[:] = self._q_base
         self._q_feet -= (n.foot_swing ** 2 * dt) * trust[:, None]   # trust ∈ [0, 1]
@@ -172,6 +185,16 @@ class LegKalmanFilter:
         stance feet's ground heights (NaN: no height row for that foot).
         """
         nz, z, r, n = self.noise, self._z, self._r, self.n_feet
+        if self._k is not None:  # the same rows, stacked and solved in one call
+            var_r, var_ep, var_ev = self._var_fixed
+            ext_p = None if external_position is None else np.ascontiguousarray(external_position, dtype=float)
+            ext_v = None if external_velocity is None else np.ascontiguousarray(external_velocity, dtype=float)
+            info = self._k.update(self.x, self.P, rel_feet, leg_velocity, trust, heights, ext_p, ext_v,
+                                  var_r, nz.leg_velocity ** 2, nz.foot_height ** 2, var_ep, var_ev, MIN_TRUST)
+            if info != 0:
+                raise np.linalg.LinAlgError(
+                    f"estimator innovation covariance is not positive definite (lapack info {info})")
+            return
         tr = trust.tolist()
         hs = heights.tolist()
         stance = tuple(i for i in range(n) if tr[i] > MIN_TRUST)

@@ -30,7 +30,7 @@
 #include <Python.h>
 #include <string.h>
 
-typedef void (*dposv_t)(char *, int *, int *, double *, int *, double *, int *, int *);
+#include "lapack.h"   /* g_dposv, find_dposv() */
 
 typedef struct {          /* a strided view of doubles (strides in elements) */
     double *p;
@@ -76,8 +76,6 @@ typedef struct {
     int *nz;              /* the non-zero columns of one weighted row */
     int ready;            /* set by a successful __init__ only */
 } Kernel;
-
-static dposv_t g_dposv;   /* LAPACK's dposv as scipy links it, found when the module is imported */
 
 static void kernel_free(Kernel *k) {
     for (int i = 0; i < k->nbufs; i++) PyBuffer_Release(&k->bufs[i]);
@@ -628,29 +626,6 @@ static PyTypeObject KernelType = {
 static struct PyModuleDef module = {
     PyModuleDef_HEAD_INIT, "_step", "The compiled part of one IK step (see step.c).", -1, module_methods, NULL, NULL, NULL, NULL,
 };
-
-/* scipy.linalg.cython_lapack's dposv, checked by its signature (the capsule's name). */
-static int find_dposv(void) {
-    PyObject *mod = PyImport_ImportModule("scipy.linalg.cython_lapack");
-    if (!mod) return -1;
-    PyObject *capi = PyObject_GetAttrString(mod, "__pyx_capi__");
-    Py_DECREF(mod);
-    if (!capi) return -1;
-    PyObject *cap = PyMapping_GetItemString(capi, "dposv");
-    Py_DECREF(capi);
-    if (!cap) return -1;
-    const char *name = PyCapsule_GetName(cap);
-    static const char *want = "void (char *, int *, int *, __pyx_t_5scipy_6linalg_13cython_lapack_d *, int *, "
-                              "__pyx_t_5scipy_6linalg_13cython_lapack_d *, int *, int *)";
-    if (!name || strcmp(name, want) != 0) {
-        Py_DECREF(cap);
-        PyErr_Format(PyExc_ImportError, "kernel: scipy's dposv has an unexpected signature (%s)", name ? name : "?");
-        return -1;
-    }
-    g_dposv = (dposv_t)PyCapsule_GetPointer(cap, name);
-    Py_DECREF(cap);   /* the module keeps scipy's lapack loaded */
-    return g_dposv ? 0 : -1;
-}
 
 PyMODINIT_FUNC PyInit__step(void) {
     if (find_dposv() < 0) return NULL;
