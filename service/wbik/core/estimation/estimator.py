@@ -119,6 +119,7 @@ class BaseEstimator:
         self._dq_diff = np.zeros(robot.n_joints)  # the last differentiated joint velocities
         self._w_diff = np.zeros(3)              # the last differentiated angular velocity
         self._td_height = np.full(self.n_feet, np.nan)
+        self._heights = np.empty(self.n_feet)     # _stance_heights' answer, refilled every update
         self.last: BaseEstimate | None = None
 
     def reset(self) -> None:
@@ -186,7 +187,7 @@ class BaseEstimator:
         self._R_prev = R
 
         # 3. legs, 4. trust
-        rr, uu = self.legs.update(q, dq, omega)
+        rr, uu = self.legs.update(q, dq, omega, angular=o.foot_radius > 0)  # w: for ball feet only
         # ndarray.dot rather than @ on these small arrays: numpy's matmul costs 2–3× more here (measured)
         rel = rr.dot(R.T)                   # R r_i, world axes
         leg_v = -uu.dot(R.T)                # −R u_i
@@ -249,7 +250,8 @@ class BaseEstimator:
         kinematic height p̂_z + (R r_i)_z at the first trusted tick of its stance, held to its end.
         """
         kf, o = self.kf, self.options
-        h = np.full(self.n_feet, np.nan)
+        h = self._heights
+        h.fill(np.nan)
         td, trust = self._td_height, c.tolist()  # plain floats: four feet cost less than numpy's per-call overhead
         feet = kf.feet
         for i in range(self.n_feet):

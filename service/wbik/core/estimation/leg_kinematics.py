@@ -38,18 +38,20 @@ class LegKinematics:
         self.w = np.zeros((len(self.foot_ids), 3))
 
     def update(self, joints: np.ndarray, joint_velocities: np.ndarray,
-               omega_base: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(r, u): n_feet × 3 arrays in base axes (buffers reused by the next call); the feet's angular
-        velocities are left in ``w``."""
+               omega_base: np.ndarray, angular: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """(r, u): n_feet × 3 arrays in base axes (buffers reused by the next call); with ``angular``,
+        the feet's angular velocities are left in ``w`` (else ``w`` keeps its last values)."""
         r = self.robot
-        self.q[r.idx_q] = joints
+        self.q[r.q_sel] = joints       # slices when the joints are contiguous (a Go1's are)
         self.v[3:6] = omega_base
-        self.v[r.idx_v] = joint_velocities
-        m, d = self.model, self.data
+        self.v[r.v_sel] = joint_velocities
+        m, d, rr, u, w = self.model, self.data, self.r, self.u, self.w
         pin.forwardKinematics(m, d, self.q, self.v)
+        placement, velocity = pin.updateFramePlacement, pin.getFrameVelocity
         for k, fid in enumerate(self.foot_ids):
-            self.r[k] = pin.updateFramePlacement(m, d, fid).translation
-            vel = pin.getFrameVelocity(m, d, fid, _LWA)
-            self.u[k] = vel.linear
-            self.w[k] = vel.angular
-        return self.r, self.u
+            rr[k] = placement(m, d, fid).translation
+            vel = velocity(m, d, fid, _LWA)
+            u[k] = vel.linear
+            if angular:
+                w[k] = vel.angular
+        return rr, u

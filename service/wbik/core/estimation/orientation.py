@@ -29,13 +29,19 @@ class MissingMeasurementError(ValueError):
     """A measurement the estimator cannot do without is absent (e.g. no attitude at all)."""
 
 
-def quat_to_matrix(quat_xyzw: np.ndarray) -> np.ndarray:
-    """R = world ← base of a quaternion (x y z w); normalised first."""
+def unit_quat(quat_xyzw: np.ndarray) -> np.ndarray:
+    """The quaternion (x y z w) divided by its norm (a new array); ValueError when it is no rotation."""
     q = np.asarray(quat_xyzw, dtype=float)
     n = math.sqrt(float(q.dot(q)))
-    if not (n > 1e-9 and np.isfinite(n)):
+    if not (n > 1e-9 and math.isfinite(n)):
         raise ValueError(f"quaternion {q!r} is not a rotation (norm {n})")
-    R: np.ndarray = pin.Quaternion(q / n).toRotationMatrix()
+    unit: np.ndarray = q / n
+    return unit
+
+
+def quat_to_matrix(quat_xyzw: np.ndarray) -> np.ndarray:
+    """R = world ← base of a quaternion (x y z w); normalised first."""
+    R: np.ndarray = pin.Quaternion(unit_quat(quat_xyzw)).toRotationMatrix()
     return R
 
 
@@ -75,12 +81,11 @@ class AttitudeFilter:
         measured = quat_imu if quat_imu is not None else quat_external
         self._quat = None
         if measured is not None:
-            Rm = quat_to_matrix(measured)
+            q = unit_quat(measured)
+            Rm = pin.Quaternion(q).toRotationMatrix()
             if self.tau <= 0.0 or self.R is None:
                 self.R = Rm
                 self.source = "imu" if quat_imu is not None else "external"
-                q = np.asarray(measured, dtype=float)
-                q = q / math.sqrt(float(q.dot(q)))
                 self._quat = q if q[3] >= 0 else -q
             else:
                 R = self.R.dot(pin.exp3(np.asarray(gyro, float) * dt)) if gyro is not None else self.R
