@@ -96,6 +96,7 @@ class Feedforward:
         self.qp = StanceForceQP(self.weight, self.length, self.options.forces)
         effort = np.asarray(robot.model.effortLimit, dtype=float)[robot.idx_v]
         self.effort = np.where(np.isfinite(effort) & (effort > 0), effort, np.inf)
+        self._neg_effort = -self.effort
         iv = robot.idx_v
         self._iv = slice(int(iv[0]), int(iv[-1]) + 1) if len(iv) and np.all(np.diff(iv) == 1) else iv
         self._zero_v = np.zeros(robot.nv)
@@ -164,7 +165,7 @@ class Feedforward:
 
     def _finish(self, tau: np.ndarray, kp: np.ndarray, kd: np.ndarray, forces: np.ndarray,
                 info: FeedforwardInfo) -> FeedforwardResult:
-        clipped = np.clip(tau, -self.effort, self.effort)
+        clipped = np.minimum(np.maximum(tau, self._neg_effort), self.effort)  # np.clip, at half its cost
         info.saturated = int(np.count_nonzero(clipped != tau))
         return clipped, kp, kd, forces, info
 
