@@ -42,16 +42,17 @@ class SwingTrajectory:
         z0, z1 = self.start[2], self.end[2]
         top = max(z0, z1, ground_top if ground_top is not None else -np.inf) + apex
         self.apex_z = top
-        self._b = top - 0.5 * (z0 + z1)
+        self._b = float(top - 0.5 * (z0 + z1))
+        # as plain floats: a 3-vector's numpy arithmetic costs more than the arithmetic (same values)
+        self._p0 = self.start.tolist()
+        self._d = (self.end - self.start).tolist()
 
     def evaluate(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Position and velocity at time t after lift-off (clamped to [0, T])."""
         s = min(max(t / self.duration, 0.0), 1.0)
         sig, dsig = blend(s)
         b, db = bump(s)
-        d = self.end - self.start
-        p = self.start + d * sig
-        p[2] += self._b * b
-        v = d * dsig
-        v[2] += self._b * db
-        return p, v / self.duration
+        (x0, y0, z0), (dx, dy, dz), T, bz = self._p0, self._d, self.duration, self._b
+        p = np.array((x0 + dx * sig, y0 + dy * sig, (z0 + dz * sig) + bz * b))
+        v = np.array((dx * dsig / T, dy * dsig / T, (dz * dsig + bz * db) / T))
+        return p, v
