@@ -49,7 +49,8 @@ gap, as the first time, it starts where the plan is.
 Adding an input is one :class:`Input` in ``_inputs`` with its
 ``accept`` function (decode, validate, store; raise :class:`CommandError` to refuse), and what the
 tick takes from it goes into :class:`TickInputs` in ``_tick_inputs`` — the one place the loop
-gathers what it hands to ``controller.tick``; adding a RobotState field is one line in ``_state_msg``.
+gathers what it hands to ``controller.tick``; adding a RobotState field is a line in
+:meth:`stream_messages.TickMessages.state` (and its reference in tests/test_stream_messages.py).
 """
 
 from __future__ import annotations
@@ -78,6 +79,7 @@ from .codec import stamp_ns
 from .cpu_latency import CpuLatency
 from .mcaplog import McapLog
 from .measurement_codec import MeasurementDecoder, MeasurementError
+from .stream_messages import LoopCounters, TickMessages, TickTiming
 from .undeclare import undeclare
 
 log = logging.getLogger("wbik.stream")
@@ -286,7 +288,7 @@ class StreamService:
         ]
         self._subs = [session.declare_subscriber(i.key, self._receiver(i)) for i in self._inputs]
         self._session = session
-        self._joint_names = list(robot.joint_names)
+        self._messages = TickMessages(list(robot.joint_names), list(robot.feet), self.options.terrain)
         self._thread = threading.Thread(target=self._run, name=f"wbik-stream-{ns}", daemon=True)
         self._thread.start()
         log.info("streaming %s at %g Hz (gait %s, terrain %s)", self.key_joints,
@@ -548,8 +550,8 @@ class StreamService:
         """Build, publish (unless idle) and log the tick's two messages; a failure is a tick fault."""
         try:
             stamp = time.time_ns()
-            joints = self._joints_msg(t.state, prev_q, t.dt, stamp).SerializeToString()
-            state = self._state_msg(t, stamp).SerializeToString()
+            joints = self._joints_msg(t.state, prev_q, t.dt, stamp)
+            state = self._state_msg(t, stamp)
         except Exception as exc:
             return self._tick_fault("building the tick's messages", exc)
         if publish:
@@ -563,63 +565,25 @@ class StreamService:
         self._tap(self.key_joints, stream_pb2.JointSetpoints, joints, stamp)
         self._tap(self.key_state, stream_pb2.RobotState, state, stamp)
 
-    def _joints_msg(self, s: WalkingState, prev_q: np.ndarray, dt: float, stamp: int) -> stream_pb2.JointSetpoints:
-        """Positions and velocities per joint; the feedforward torque and suggested gains when the
-        controller computed a feedforward (``feedforward_status`` set), else left empty."""
+    def _joints_msg(self, s: WalkingState, prev_q: np.ndarray, dt: float, stamp: int) -> bytes:
+        """JointSetpoints bytes: positions and velocities per joint, the feedforward when computed."""
         r, motor = self.robot, s.motor
         dq = motor.dq if motor is not None else (s.q[r.idx_q] - prev_q[r.idx_q]) / dt
-        m = stream_pb2.JointSetpoints(tick=self.ticks, joint_names=self._joint_names,
-                                      positions=s.joints.tolist(), velocities=dq.tolist(), dt=dt)
-        if motor is not None and s.feedforward_status:
-            m.torques.extend(motor.tau.tolist())
-            m.kp.extend(motor.kp.tolist())
-            m.kd.extend(motor.kd.tolist())
-        m.stamp.FromNanoseconds(stamp)
-        return m
+        return self._messages.joints(self.ticks, s, dq, dt, stamp)
 
-    def _state_msg(self, t: _Tick, stamp: int) -> stream_pb2.RobotState:
-        s, sch = t.state, self.controller.scheduler
-        with self._lock:
-            rejected, last_error, faults, last_fault = self.rejected, self.last_error, self.tick_faults, self.last_fault
-        m = stream_pb2.RobotState(tick=self.ticks, time=s.time, gait=s.gait,
-                                  pending_gait=sch.pending.name if sch.pending else "",
-                                  stride_phase=s.stride_phase, command_sequence=t.seq, command_timed_out=t.timed_out,
-                                  ik_bounded=s.step.bounded, ik_failed=s.step.failed, ik_message=s.step.message,
-                                  rejected_commands=rejected, last_error=last_error,
-                                  tick_faults=faults, last_fault=last_fault, terrain=self.options.terrain)
-        m.stamp.FromNanoseconds(stamp)
-        est = s.estimate
-        m.mode = stream_pb2.LOOP_MODE_CLOSED if s.closed_loop else stream_pb2.LOOP_MODE_OPEN
+    def _state_msg(self, t: _Tick, stamp: int) -> bytes:
+        """RobotState bytes of the tick (stream_messages.py fills every field)."""
+        sch = self.controller.scheduler
         with self._lock:
             meas = self._measured
-            ms = m.measurement
-            ms.received = next(i.received for i in self._inputs if not i.command) - self.measurement_rejected
-            ms.rejected, ms.stale = self.measurement_rejected, self.measurement_stale
-            ms.last_error = self.measurement_error
+            c = LoopCounters(self.rejected, self.last_error, self.tick_faults, self.last_fault,
+                             next(i.received for i in self._inputs if not i.command) - self.measurement_rejected,
+                             self.measurement_rejected, self.measurement_stale, self.measurement_error)
         if meas is not None:
-            ms.age = max(0.0, time.monotonic() - meas[0])
-        for i, name in enumerate(self.robot.feet):
-            f = m.feet.add(frame=name, contact=s.contacts[i], phase=s.leg_phases[i], swing_progress=s.swing_progress[i])
-            _vec(f.target, s.feet_targets[i])
-            _vec(f.target_velocity, s.feet_velocities[i])
-            _vec(f.position, s.feet_positions[i])
-            if est is not None:
-                f.measured_contact = bool(est.contacts[i])
-                _vec(f.measured_position, est.feet_kinematic[i])
-        if est is not None:
-            _vec(m.base_estimate.position, est.position)
-            e = m.base_estimate.orientation
-            e.x, e.y, e.z, e.w = (float(v) for v in est.quat_xyzw)
-            _vec(m.base_velocity_estimate.linear, est.linear_velocity)
-            _vec(m.base_velocity_estimate.angular, est.angular_velocity)
-        _vec(m.base.position, s.base_position)
-        q = s.base_quat_xyzw
-        m.base.orientation.x, m.base.orientation.y, m.base.orientation.z, m.base.orientation.w = (float(v) for v in q)
-        _vec(m.base_velocity, s.base_velocity)
-        tm = m.timing
-        tm.period, tm.dt, tm.compute, tm.lateness, tm.missed = t.period, t.dt, t.compute, max(t.lateness, 0.0), t.missed
-        tm.missed_total, tm.ticks_total = self.missed, self.ticks
-        return m
+            c.measurement_age = max(0.0, time.monotonic() - meas[0])
+        timing = TickTiming(t.period, t.dt, t.compute, t.lateness, t.missed, self.missed, self.ticks)
+        return self._messages.state(self.ticks, t.state, sch.pending.name if sch.pending else "", t.seq, t.timed_out,
+                                    c, timing, stamp)
 
     # -- status -------------------------------------------------------------------------------
     def stalled(self, limit_s: float = 2.0) -> str | None:
@@ -646,6 +610,3 @@ class StreamService:
         self._withdraw()
         undeclare(*self._subs, *self._matching, self._pub_joints, self._pub_state)
 
-
-def _vec(v, a) -> None:
-    v.x, v.y, v.z = float(a[0]), float(a[1]), float(a[2])

@@ -1,0 +1,125 @@
+"""The walking stream's two messages of a tick, JointSetpoints and RobotState, refilled tick after tick.
+
+One :class:`TickMessages` per stream keeps one message of each and writes every field of it each
+tick, clearing what a tick leaves out (the estimate in open loop, the feedforward torques and gains
+without a feedforward, a measurement's age when none is in use), so the bytes are those of a
+message built afresh (tests/test_stream_messages.py holds that reference). The feet's entries stay
+while the robot's feet do. Measured on a Go1 at 500 Hz: building both messages afresh took ~85 µs
+of a tick, a third of the controller's own tick.
+
+Not for two threads at once: the stream's loop thread holds it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from wbik.core.walking import WalkingState
+from wbik.v1 import stream_pb2
+
+
+@dataclass
+class LoopCounters:
+    """The loop's counters a state reports (read under the stream's lock)."""
+
+    rejected: int = 0
+    last_error: str = ""
+    tick_faults: int = 0
+    last_fault: str = ""
+    measurements_received: int = 0
+    measurements_rejected: int = 0
+    measurements_stale: int = 0
+    measurement_error: str = ""
+    measurement_age: float | None = None  # seconds since the measurement in use arrived; None: none in use
+
+
+@dataclass
+class TickTiming:
+    """The loop's timing of one tick (seconds) and its totals."""
+
+    period: float
+    dt: float
+    compute: float
+    lateness: float
+    missed: int
+    missed_total: int
+    ticks_total: int
+
+
+def _vec(v, a) -> None:
+    v.x, v.y, v.z = float(a[0]), float(a[1]), float(a[2])
+
+
+class TickMessages:
+    """JointSetpoints and RobotState bytes of a stream's ticks (see the module docstring)."""
+
+    def __init__(self, joint_names: list[str], feet: list[str], terrain: str):
+        self._joints = j = stream_pb2.JointSetpoints()
+        j.joint_names.extend(joint_names)
+        self._state = s = stream_pb2.RobotState(terrain=terrain)
+        # each foot's entry and the sub-messages every tick writes (never cleared: references stay valid)
+        self._feet = [(f, f.target, f.target_velocity, f.position) for f in (s.feet.add(frame=n) for n in feet)]
+        self._base = (s.base.position, s.base.orientation, s.base_velocity, s.timing, s.measurement)
+
+    def joints(self, tick: int, s: WalkingState, dq: np.ndarray, dt: float, stamp: int) -> bytes:
+        """Positions and velocities per joint; the feedforward torque and suggested gains when the
+        controller computed a feedforward (``feedforward_status`` set), else none."""
+        m, motor = self._joints, s.motor
+        m.tick = tick
+        m.positions[:] = s.joints.tolist()
+        m.velocities[:] = dq.tolist()
+        m.dt = dt
+        if motor is not None and s.feedforward_status:
+            m.torques[:] = motor.tau.tolist()
+            m.kp[:] = motor.kp.tolist()
+            m.kd[:] = motor.kd.tolist()
+        else:
+            del m.torques[:], m.kp[:], m.kd[:]
+        m.stamp.FromNanoseconds(stamp)
+        return m.SerializeToString()
+
+    def state(self, tick: int, s: WalkingState, pending_gait: str, seq: int, timed_out: bool, c: LoopCounters,
+              t: TickTiming, stamp: int) -> bytes:
+        m, est = self._state, s.estimate
+        m.tick, m.time, m.gait, m.pending_gait, m.stride_phase = tick, s.time, s.gait, pending_gait, s.stride_phase
+        m.command_sequence, m.command_timed_out = seq, timed_out
+        step = s.step
+        m.ik_bounded, m.ik_failed, m.ik_message = step.bounded, step.failed, step.message
+        m.rejected_commands, m.last_error, m.tick_faults, m.last_fault = c.rejected, c.last_error, c.tick_faults, \
+            c.last_fault
+        m.stamp.FromNanoseconds(stamp)
+        m.mode = stream_pb2.LOOP_MODE_CLOSED if s.closed_loop else stream_pb2.LOOP_MODE_OPEN
+        position, orientation, velocity, tm, ms = self._base
+        ms.received, ms.rejected, ms.stale = c.measurements_received, c.measurements_rejected, c.measurements_stale
+        ms.last_error = c.measurement_error
+        ms.age = c.measurement_age if c.measurement_age is not None else 0.0
+        contacts, phases, progress = s.contacts, s.leg_phases, s.swing_progress
+        targets, speeds, feet = s.feet_targets.tolist(), s.feet_velocities.tolist(), s.feet_positions.tolist()
+        for i, (f, target, speed, at) in enumerate(self._feet):
+            f.contact, f.phase, f.swing_progress = contacts[i], phases[i], progress[i]
+            target.x, target.y, target.z = targets[i]
+            speed.x, speed.y, speed.z = speeds[i]
+            at.x, at.y, at.z = feet[i]
+            if est is not None:
+                f.measured_contact = bool(est.contacts[i])
+                _vec(f.measured_position, est.feet_kinematic[i])
+            else:
+                f.measured_contact = False
+                f.ClearField("measured_position")
+        if est is not None:
+            _vec(m.base_estimate.position, est.position)
+            e = m.base_estimate.orientation
+            e.x, e.y, e.z, e.w = (float(v) for v in est.quat_xyzw)
+            _vec(m.base_velocity_estimate.linear, est.linear_velocity)
+            _vec(m.base_velocity_estimate.angular, est.angular_velocity)
+        else:
+            m.ClearField("base_estimate")
+            m.ClearField("base_velocity_estimate")
+        position.x, position.y, position.z = s.base_position.tolist()
+        orientation.x, orientation.y, orientation.z, orientation.w = s.base_quat_xyzw.tolist()
+        velocity.x, velocity.y, velocity.z = s.base_velocity.tolist()
+        tm.period, tm.dt, tm.compute, tm.lateness, tm.missed = t.period, t.dt, t.compute, max(t.lateness, 0.0), t.missed
+        tm.missed_total, tm.ticks_total = t.missed_total, t.ticks_total
+        return m.SerializeToString()
