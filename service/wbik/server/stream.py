@@ -79,7 +79,7 @@ from .codec import stamp_ns
 from .cpu_latency import CpuLatency
 from .mcaplog import McapLog
 from .measurement_codec import MeasurementDecoder, MeasurementError
-from .stream_messages import LoopCounters, TickMessages, TickTiming
+from .stream_messages import LoopCounters, TickMessages
 from .undeclare import undeclare
 
 log = logging.getLogger("wbik.stream")
@@ -581,7 +581,8 @@ class StreamService:
                              self.measurement_rejected, self.measurement_stale, self.measurement_error)
         if meas is not None:
             c.measurement_age = max(0.0, time.monotonic() - meas[0])
-        timing = TickTiming(t.period, t.dt, t.compute, t.lateness, t.missed, self.missed, self.ticks)
+        timing = stream_pb2.TickTiming(period=t.period, dt=t.dt, compute=t.compute, lateness=t.lateness,
+                                       missed=t.missed, missed_total=self.missed, ticks_total=self.ticks)
         return self._messages.state(self.ticks, t.state, sch.pending.name if sch.pending else "", t.seq, t.timed_out,
                                     c, timing, stamp)
 

@@ -35,19 +35,6 @@ class LoopCounters:
     measurement_age: float | None = None  # seconds since the measurement in use arrived; None: none in use
 
 
-@dataclass
-class TickTiming:
-    """The loop's timing of one tick (seconds) and its totals."""
-
-    period: float
-    dt: float
-    compute: float
-    lateness: float
-    missed: int
-    missed_total: int
-    ticks_total: int
-
-
 def _vec(v, a) -> None:
     v.x, v.y, v.z = float(a[0]), float(a[1]), float(a[2])
 
@@ -81,7 +68,8 @@ class TickMessages:
         return m.SerializeToString()
 
     def state(self, tick: int, s: WalkingState, pending_gait: str, seq: int, timed_out: bool, c: LoopCounters,
-              t: TickTiming, stamp: int) -> bytes:
+              t: stream_pb2.TickTiming, stamp: int) -> bytes:
+        """``t``: the tick's timing as the message carries it (a negative lateness is sent as 0)."""
         m, est = self._state, s.estimate
         m.tick, m.time, m.gait, m.pending_gait, m.stride_phase = tick, s.time, s.gait, pending_gait, s.stride_phase
         m.command_sequence, m.command_timed_out = seq, timed_out
@@ -120,6 +108,7 @@ class TickMessages:
         position.x, position.y, position.z = s.base_position.tolist()
         orientation.x, orientation.y, orientation.z, orientation.w = s.base_quat_xyzw.tolist()
         velocity.x, velocity.y, velocity.z = s.base_velocity.tolist()
-        tm.period, tm.dt, tm.compute, tm.lateness, tm.missed = t.period, t.dt, t.compute, max(t.lateness, 0.0), t.missed
-        tm.missed_total, tm.ticks_total = t.missed_total, t.ticks_total
+        tm.CopyFrom(t)
+        if t.lateness < 0.0:
+            tm.lateness = 0.0
         return m.SerializeToString()
