@@ -123,3 +123,21 @@ def test_external_measurements_that_are_views_reach_the_kernel():
     a.update(*args)
     b.update(*args)
     np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-12)
+
+
+def test_arrays_of_any_layout_reach_the_kernel():
+    """Strided views, float32 and reversed arrays are read by value on both paths (the kernel gets copies)."""
+    a, b = _pair(4, np.random.default_rng(5))
+    rng = np.random.default_rng(6)
+    acc = (rng.normal(size=6) + 9.81)[::2]                     # a strided view
+    trust = np.array([1.0, 0.0, 0.5, 1.0], dtype=np.float32)
+    for f in (a, b):
+        f.predict(0.002, acc, trust)
+    assert np.array_equal(a.x, b.x) and np.array_equal(a.P, b.P)
+    rel = rng.normal(scale=0.3, size=(4, 6))[:, ::2]           # a non-contiguous n × 3
+    leg_v = np.asfortranarray(rng.normal(scale=0.5, size=(4, 3)))
+    heights = np.array([0.01, np.nan, 0.0, -0.01])[::-1]      # reversed
+    for f in (a, b):
+        f.update(rel, leg_v, trust, heights)
+    np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(a.P, b.P, rtol=0, atol=1e-12 * np.abs(b.P).max())

@@ -161,6 +161,11 @@ class LegKalmanFilter:
             q[3:6] = sa * sa * dt
             q[6:] = (n.foot_stance ** 2 + n.foot_swing ** 2) * dt
             self._q_base, self._q_key = q.copy(), key
+        # in float64 on both paths (a float32 trust would round the numpy path's products to float32);
+        # the kernel reads C-contiguous arrays only, so any other layout is copied
+        trust = np.ascontiguousarray(trust, dtype=float)
+        if acceleration is not None:
+            acceleration = np.ascontiguousarray(acceleration, dtype=float)
         if self._k is not None:
             self._k.predict(x, P, dt, acceleration, self._q_base, n.foot_swing ** 2 * dt, trust)
             return
@@ -185,11 +190,17 @@ class LegKalmanFilter:
         stance feet's ground heights (NaN: no height row for that foot).
         """
         nz, z, r, n = self.noise, self._z, self._r, self.n_feet
+        arr = np.ascontiguousarray  # float64 and C-contiguous on both paths, as in predict
+        rel_feet, leg_velocity = arr(rel_feet, dtype=float), arr(leg_velocity, dtype=float)
+        trust, heights = arr(trust, dtype=float), arr(heights, dtype=float)
+        if external_position is not None:
+            external_position = arr(external_position, dtype=float)
+        if external_velocity is not None:
+            external_velocity = arr(external_velocity, dtype=float)
         if self._k is not None:  # the same rows, stacked and solved in one call
             var_r, var_ep, var_ev = self._var_fixed
-            ext_p = None if external_position is None else np.ascontiguousarray(external_position, dtype=float)
-            ext_v = None if external_velocity is None else np.ascontiguousarray(external_velocity, dtype=float)
-            info = self._k.update(self.x, self.P, rel_feet, leg_velocity, trust, heights, ext_p, ext_v,
+            info = self._k.update(self.x, self.P, rel_feet, leg_velocity, trust, heights,
+                                  external_position, external_velocity,
                                   var_r, nz.leg_velocity ** 2, nz.foot_height ** 2, var_ep, var_ev, MIN_TRUST)
             if info != 0:
                 raise np.linalg.LinAlgError(
