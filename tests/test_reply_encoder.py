@@ -87,9 +87,11 @@ def results(draw):
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(st.lists(results(), min_size=2, max_size=8))
-def test_each_reply_is_the_fresh_message(sequence):
+@given(st.lists(results(), min_size=2, max_size=8), st.sampled_from([1, 2, 3, codec.ReplyEncoder.RENEW_EVERY]))
+def test_each_reply_is_the_fresh_message(sequence, renew_every):
+    """Across renewals too (refilled.py): a renewal every 1, 2 or 3 replies or the default's."""
     encoder = codec.ReplyEncoder(GO1)
+    encoder.RENEW_EVERY = renew_every
     for req, result, note in sequence:
         assert encoder.encode(req, result, note) == reference(GO1, req, result, note)
 

@@ -102,11 +102,13 @@ tick = st.tuples(st.integers(0, 10**4), st.integers(0, 2**40), st.sampled_from([
 
 
 @settings(max_examples=30, deadline=None)
-@given(st.lists(tick, min_size=1, max_size=30))
-def test_refilled_messages_are_the_bytes_of_fresh_ones(states, ticks):
+@given(st.lists(tick, min_size=1, max_size=30), st.sampled_from([1, 2, 3, TickMessages.RENEW_EVERY]))
+def test_refilled_messages_are_the_bytes_of_fresh_ones(states, ticks, renew_every):
+    """Across renewals too (refilled.py): a renewal every 1, 2 or 3 messages or the default's."""
     robot = load_robot("go1")
     names, feet = list(robot.joint_names), list(robot.feet)
     enc = TickMessages(names, feet, "flat")
+    enc.RENEW_EVERY = renew_every
     for index, n, pending, seq, timed_out, c, t, stamp in ticks:
         s = states[index % len(states)]
         dq = s.motor.dq if s.motor is not None else np.zeros(robot.n_joints)

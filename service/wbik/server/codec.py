@@ -17,6 +17,7 @@ from wbik.core.problem import BaseTarget, FrameTarget, IKOptions, IKProblem, Sol
 from wbik.v1 import common_pb2, solve_pb2
 
 from .errors import Code, RequestError
+from .refilled import Refilled
 
 MAX_REQUEST_BYTES = 1 << 20      # 1 MiB: a whole-body request is a few hundred bytes
 MAX_ITERATIONS_LIMIT = 10_000
@@ -330,28 +331,35 @@ def request_to_problem(robot: Robot, req: solve_pb2.SolveRequest,
     return problem, note
 
 
-class ReplyEncoder:
+class ReplyEncoder(Refilled):
     """An IKResult (and the request it answers) as SolveReply bytes, for one robot.
 
     One message is kept and refilled reply after reply: the joint names, the robot's name and the
     sub-messages of the residuals and legs stay in it while their names stay the same, so a reply
     writes only its numbers. Every field is written (or cleared) each time, so the bytes are those
     of a message built afresh. Measured against building one afresh: 55 → 29 µs for a Go1 reply
-    (this VM in its slow phase). Not for two threads at once: each request handler holds its own.
+    (this VM in its slow phase). Renewed every ``RENEW_EVERY`` replies, so the request ids written
+    into it do not grow its memory (refilled.py). Not for two threads at once: each request handler
+    holds its own.
     """
 
     def __init__(self, robot: Robot) -> None:
         self.robot = robot
+        self._joints = robot.q_sel  # a slice when the joints are contiguous in q: a view, no gather
+        super().__init__()
+
+    def _fresh(self) -> None:
+        robot = self.robot
         self._msg = msg = solve_pb2.SolveReply(robot=robot.name)
         msg.joint_names.extend(robot.joint_names)
         self._base = (msg.base.position, msg.base.orientation) if robot.floating else None
-        self._joints = robot.q_sel  # a slice when the joints are contiguous in q: a view, no gather
         self._residual_names: tuple[str, ...] = ()
         self._residuals: list = []
         self._feet: tuple[str, ...] = ()
         self._legs: list = []
 
     def encode(self, req: solve_pb2.SolveRequest, result: IKResult, note: str = "") -> bytes:
+        self._fill()
         msg, q = self._msg, result.q
         msg.request_id = req.request_id
         msg.status = _STATUS[result.status]

@@ -4,8 +4,9 @@ One :class:`TickMessages` per stream keeps one message of each and writes every 
 tick, clearing what a tick leaves out (the estimate in open loop, the feedforward torques and gains
 without a feedforward, a measurement's age when none is in use), so the bytes are those of a
 message built afresh (tests/test_stream_messages.py holds that reference). The feet's entries stay
-while the robot's feet do. Measured on a Go1 at 500 Hz: building both messages afresh took ~85 µs
-of a tick, a third of the controller's own tick.
+while the robot's feet do; both are renewed every ``RENEW_EVERY`` messages (refilled.py), so the
+strings written into them do not grow their memory. Measured on a Go1 at 500 Hz: building both
+messages afresh took ~85 µs of a tick, a third of the controller's own tick.
 
 Not for two threads at once: the stream's loop thread holds it.
 """
@@ -18,6 +19,8 @@ import numpy as np
 
 from wbik.core.walking import WalkingState
 from wbik.v1 import stream_pb2
+
+from .refilled import Refilled
 
 
 @dataclass
@@ -39,20 +42,26 @@ def _vec(v, a) -> None:
     v.x, v.y, v.z = float(a[0]), float(a[1]), float(a[2])
 
 
-class TickMessages:
+class TickMessages(Refilled):
     """JointSetpoints and RobotState bytes of a stream's ticks (see the module docstring)."""
 
     def __init__(self, joint_names: list[str], feet: list[str], terrain: str):
+        self._names, self._feet_names, self._terrain = list(joint_names), list(feet), terrain
+        super().__init__()
+
+    def _fresh(self) -> None:
         self._joints = j = stream_pb2.JointSetpoints()
-        j.joint_names.extend(joint_names)
-        self._state = s = stream_pb2.RobotState(terrain=terrain)
+        j.joint_names.extend(self._names)
+        self._state = s = stream_pb2.RobotState(terrain=self._terrain)
         # each foot's entry and the sub-messages every tick writes (never cleared: references stay valid)
-        self._feet = [(f, f.target, f.target_velocity, f.position) for f in (s.feet.add(frame=n) for n in feet)]
+        self._feet = [(f, f.target, f.target_velocity, f.position)
+                      for f in (s.feet.add(frame=n) for n in self._feet_names)]
         self._base = (s.base.position, s.base.orientation, s.base_velocity, s.timing, s.measurement)
 
     def joints(self, tick: int, s: WalkingState, dq: np.ndarray, dt: float, stamp: int) -> bytes:
         """Positions and velocities per joint; the feedforward torque and suggested gains when the
         controller computed a feedforward (``feedforward_status`` set), else none."""
+        self._fill()
         m, motor = self._joints, s.motor
         m.tick = tick
         m.positions[:] = s.joints.tolist()
@@ -70,6 +79,7 @@ class TickMessages:
     def state(self, tick: int, s: WalkingState, pending_gait: str, seq: int, timed_out: bool, c: LoopCounters,
               t: stream_pb2.TickTiming, stamp: int) -> bytes:
         """``t``: the tick's timing as the message carries it (a negative lateness is sent as 0)."""
+        self._fill()
         m, est = self._state, s.estimate
         m.tick, m.time, m.gait, m.pending_gait, m.stride_phase = tick, s.time, s.gait, pending_gait, s.stride_phase
         m.command_sequence, m.command_timed_out = seq, timed_out
