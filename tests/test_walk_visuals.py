@@ -200,8 +200,9 @@ def test_plan_transforms_are_forward_kinematics_of_the_setpoints(closed_log):
 
 
 def test_measured_transforms_are_the_estimate_with_the_measured_joints(closed_log):
-    offsets = []
-    for _, tf, js, state, _, meas in _updates(closed_log):
+    drawn, kinematic = [], []
+    measured = [(m.log_time, d) for m, d in _messages(closed_log) if m.topic == "/wbik/go1/measured"]
+    for t, tf, js, state, _, meas in _updates(closed_log):
         if state.mode != stream_pb2.LOOP_MODE_CLOSED:
             assert not any(x.child_frame_id.startswith(MEASURED) for x in tf.transforms)
             continue
@@ -214,11 +215,19 @@ def test_measured_transforms_are_the_estimate_with_the_measured_joints(closed_lo
             assert np.allclose(T.rotation, M.rotation, atol=1e-9), link
         by_name = dict(zip(meas.joint_names, meas.joint_positions))
         assert [j.position for j in js.joints[ROBOT.n_joints:]] == [by_name[n] for n in ROBOT.joint_names]
+        estimated = [[f.measured_position.x, f.measured_position.y, f.measured_position.z] for f in state.feet]
         feet = [_compose(tf, f.frame, MEASURED).translation for f in state.feet]
-        offsets.append(max(np.linalg.norm(p - [f.measured_position.x, f.measured_position.y, f.measured_position.z])
-                           for p, f in zip(feet, state.feet)))
-    # the measured robot's feet are where the stream's estimator put them (its measurement may be a tick apart)
-    assert np.median(offsets) < 0.001, f"median foot offset {np.median(offsets) * 1e3:.1f} mm"
+        drawn.append(max(np.linalg.norm(p - e) for p, e in zip(feet, estimated)))
+        # the measurement the estimator used: one logged within 50 ms of this state (the newest logged,
+        # which the visuals draw, may be a few ticks from it when the machine is busy)
+        near = [d for lt, d in measured if abs(lt - t) <= 50_000_000]
+        kinematic.append(min(max(np.linalg.norm(data.oMf[ROBOT.model.getFrameId(f.frame)].translation - e)
+                                 for f, e in zip(state.feet, estimated))
+                             for data in (_fk(state.base_estimate, d.joint_names, d.joint_positions) for d in near)))
+    # the stream's estimated feet are the estimate's pose with one measurement's kinematics, to rounding
+    assert np.median(kinematic) < 1e-9, f"median foot offset {np.median(kinematic):.1e} m"
+    # and the robot drawn stands on them within what the feet move between ticks
+    assert np.median(drawn) < 0.01, f"median foot offset of the drawn robot {np.median(drawn) * 1e3:.1f} mm"
 
 
 def test_plot_draws_velocity_and_plan_against_estimate(closed_log, tmp_path, capsys):
