@@ -116,21 +116,23 @@ def add_solve_parser(sub) -> None:
 
 
 # -- the service's commands ----------------------------------------------------------------------
-def add_server_parsers(sub) -> None:
-    """Register the service's commands, or, where its part of wbik is not installed, one stub each
-    that says so."""
+def add_server_parsers(sub, only: str | None = None) -> None:
+    """Register the service's commands (``only``: that one alone), or, where its part of wbik is not
+    installed, one stub each that says so."""
+    names = [only] if only is not None else list(SERVER_COMMANDS)
     try:
         server_cli = importlib.import_module("wbik.server.cli")
         server_cli.require()
+        modules = [importlib.import_module(SERVER_COMMAND_MODULES[name]) for name in names]
     except ModuleNotFoundError as exc:
         missing = exc.name or str(exc)
-        for name in SERVER_COMMANDS:
+        for name in names:
             p = sub.add_parser(name, help=f"(needs the service: {SERVER_EXTRA})", add_help=False, prefix_chars="\0")
             p.add_argument("rest", nargs=argparse.REMAINDER)
             p.set_defaults(func=_not_installed(name, missing))
         return
-    for module in SERVER_COMMAND_MODULES.values():
-        importlib.import_module(module).add_parser(sub)
+    for module in modules:
+        module.add_parser(sub)
 
 
 def _not_installed(name: str, missing: str):
@@ -142,20 +144,39 @@ def _not_installed(name: str, missing: str):
 
 
 # -- the tool ------------------------------------------------------------------------------------
-def build_parser() -> argparse.ArgumentParser:
+def command_of(argv: list[str]) -> str | None:
+    """The command ``argv`` names, if it names one: the first word that is not an option of ``wbik`` itself."""
+    for word in argv:
+        if word in ("-v", "--verbose"):
+            continue
+        if word in ("solve", *CLIENT_COMMANDS, *SERVER_COMMANDS):
+            return word
+        return None  # --help, a mistake: every command is registered, so that argparse lists them
+    return None
+
+
+def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
+    """The ``wbik`` parser; given the ``argv`` it will parse, only the command they name is registered
+    with its arguments (importing every command's module, the IK core and MuJoCo among them, took
+    a second before `wbik solve` could send its request)."""
     p = argparse.ArgumentParser(prog="wbik", description="Whole-body IK for legged robots over Zenoh")
     p.add_argument("-v", "--verbose", action="store_true")
     sub = p.add_subparsers(dest="command", required=True)
-    add_solve_parser(sub)
+    only = command_of(argv) if argv is not None else None
+    if only in (None, "solve"):
+        add_solve_parser(sub)
     for name in CLIENT_COMMANDS:
-        importlib.import_module(f"wbik_client.{name}").add_parser(sub)
-    add_server_parsers(sub)
+        if only in (None, name):
+            importlib.import_module(f"wbik_client.{name}").add_parser(sub)
+    if only is None or only in SERVER_COMMANDS:
+        add_server_parsers(sub, only)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
     try:
-        args = build_parser().parse_args(argv)
+        args = build_parser(argv).parse_args(argv)
     except CliError as exc:  # e.g. a --config file that is not valid
         print(f"wbik: error: {exc}", file=sys.stderr)
         return int(exc.code)

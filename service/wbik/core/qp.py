@@ -20,7 +20,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import nnls
 
 _max_of, _abs = np.maximum.reduce, np.abs  # bound once: a step calls scale() on the way to every backend
 
@@ -99,6 +98,8 @@ def kkt_residual(qp: QP, x: np.ndarray, active_tol: float = 1e-9) -> float:
     g = qp.P @ x + qp.c
     if cols:
         C = np.hstack(cols)
+        from scipy.optimize import nnls  # here: scipy's optimisers take a third of a second to import
+
         _, dual = nnls(C, -g)                               # min ‖C m + g‖, m ≥ 0
     else:
         dual = float(np.linalg.norm(g))

@@ -16,7 +16,6 @@ import math
 from typing import Any
 
 import numpy as np
-import scipy.sparse as sp
 
 from ..qp import QP, QPError
 from .backend import Backend
@@ -58,6 +57,8 @@ class OsqpBackend(Backend):
         eps = 1e-9 * 2.0 ** math.floor(math.log2(qp.scale()))
         try:
             if self._solver is None or self._shape != (n, n_in, n_eq):
+                import scipy.sparse as sp  # here, as osqp: scipy's sparse matrices take 0.4 s to import
+
                 # fixed patterns: every upper-triangular entry of P and every entry of C is stored
                 rows_P, cols_P = np.triu_indices(n)
                 order_P = _csc_order(rows_P, cols_P)

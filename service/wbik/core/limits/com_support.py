@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.spatial import ConvexHull, QhullError
 
 from ..configuration import Configuration
 from ..robot import Robot
@@ -33,6 +32,8 @@ class ComSupportPolygonLimit(Limit):
             raise ValueError("stance points must be finite")
         if not (np.isfinite(margin) and margin >= 0):
             raise ValueError(f"margin must be finite and non-negative, got {margin!r}")
+        from scipy.spatial import ConvexHull, QhullError  # on first use: scipy.spatial takes 0.25 s to import
+
         try:
             hull = ConvexHull(pts[:, :2])
         except QhullError:

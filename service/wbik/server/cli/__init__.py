@@ -5,10 +5,18 @@ to a callable taking the parsed arguments and returning an exit code. The ``wbik
 (``wbik_client.cli``) registers them next to the client's own commands.
 """
 
-import importlib
+import importlib.util
+
+# What every one of the service's commands stands on (the modules the service imports when it starts;
+# the rest of pyproject.toml's `server` extra is imported where it is used), found without importing
+# it: numpy, pinocchio and the QP solvers take a second to import, which a command that reads a log
+# should not pay.
+NEEDS = ("numpy", "scipy", "pinocchio", "qpsolvers", "daqp", "mcap", "mcap_protobuf", "foxglove_schemas_protobuf")
 
 
 def require() -> None:
-    """Import what the service's commands stand on (the IK core and its solvers, the log), so that
-    a missing dependency shows up as one ``ModuleNotFoundError`` before any command is registered."""
-    importlib.import_module("wbik.server.app")
+    """A ``ModuleNotFoundError`` naming the first of :data:`NEEDS` not installed here, before any
+    command is registered."""
+    for name in NEEDS:
+        if importlib.util.find_spec(name) is None:
+            raise ModuleNotFoundError(f"No module named {name!r}", name=name)
