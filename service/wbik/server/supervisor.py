@@ -184,7 +184,9 @@ class Supervisor:
             self.mcap = LogHub(path, queue_size=o.log_queue_size, writer=writer, visuals=visuals)
         else:
             self.mcap = LogProcess(path, queue_size=o.log_queue_size, writer=writer, visuals=visuals, nice=o.log_nice)
-        if not self.mcap.wait_ready():
+
+    def _await_log(self) -> None:
+        if self.mcap is not None and not self.mcap.wait_ready():
             log.error("the log writer process did not start: serving without a log (every message "
                       "is counted as dropped)")
 
@@ -211,8 +213,14 @@ class Supervisor:
                                                                     placement=o.stream_placement, **base))
         self._starting = True
         try:
-            for w in self.workers.values():  # in order: the stream joins the solve worker's router
-                self._spawn(w)
+            # Every process starts at once and imports what it needs (a second or two each) while the
+            # ones before it start; each gets its configuration, and so begins, in order: the writer
+            # opens the log, the solve worker its router, then the stream joins that router.
+            for w in self.workers.values():
+                self._spawn(w, configure=False)
+            self._await_log()
+            for w in self.workers.values():
+                send_config(w.control, w.config)
                 if not self._await_ready(w, START_TIMEOUT_S):
                     fault = w.fault or {}
                     why = fault.get("error") or self._exit_text(w)
@@ -224,7 +232,8 @@ class Supervisor:
         finally:
             self._starting = False
 
-    def _spawn(self, w: _Worker) -> None:
+    def _spawn(self, w: _Worker, configure: bool = True) -> None:
+        """Start ``w``'s process (a new incarnation) and, unless ``configure`` is false, send its configuration."""
         parent, child = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
         log_fd = self.mcap.add_producer() if self.mcap is not None else None
         fds = [child.fileno()] + ([log_fd] if log_fd is not None else [])
@@ -240,7 +249,8 @@ class Supervisor:
         w.control, w.ready, w.fault, w.stopping = parent, False, None, False
         w.started_at = w.last_heard = time.monotonic()
         w.restart_at = None
-        send_config(parent, w.config)
+        if configure:
+            send_config(parent, w.config)
         threading.Thread(target=self._read, args=(w, parent, w.generation),
                          name=f"wbik-supervise-{w.role}", daemon=True).start()
 

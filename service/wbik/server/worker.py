@@ -263,12 +263,28 @@ def _stack_of(thread: threading.Thread) -> str:
     return "".join(traceback.format_stack(frame)) if frame is not None else "(the thread is gone)"
 
 
+def _import_for(role: str) -> None:
+    """Import what ``role`` runs on before the configuration arrives: the supervisor starts every
+    process at once and configures them one after the other, so these imports (a second or two)
+    overlap with the start of the process before. A module that fails to import is left alone here:
+    :meth:`Worker.start` imports it again and reports why it failed."""
+    import importlib
+
+    for name in ("zenoh", "wbik.core.robot", "wbik.server.mcaplog.process",
+                 "wbik.server.service" if role == "solve" else "wbik.server.stream"):
+        try:
+            importlib.import_module(name)
+        except Exception:  # reported by start(), with its traceback
+            continue
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     role, control_fd = argv[0], int(argv[1])
     log_fd = int(argv[2]) if len(argv) > 2 else None
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _die_with_parent()
+    _import_for(role)
     control = socket.socket(fileno=control_fd)
     try:
         config = recv_config(control)
