@@ -270,8 +270,11 @@ def _import_for(role: str) -> None:
     :meth:`Worker.start` imports it again and reports why it failed."""
     import importlib
 
+    # the solve worker also takes the QP solvers that the core imports on first use: a first request
+    # asking for osqp or a qpsolvers backend should not wait half a second for their import
+    serving = ("wbik.server.service", "wbik.core.backends.qpsolvers_backend", "scipy.sparse", "scipy.optimize")
     for name in ("zenoh", "wbik.core.robot", "wbik.server.mcaplog.process",
-                 "wbik.server.service" if role == "solve" else "wbik.server.stream"):
+                 *(serving if role == "solve" else ("wbik.server.stream",))):
         try:
             importlib.import_module(name)
         except Exception:  # reported by start(), with its traceback
