@@ -10,6 +10,7 @@ from mcap_protobuf.decoder import DecoderFactory
 
 from wbik.core import Configuration, load_robot
 from wbik.server.app import AppOptions, ServiceApp
+from wbik.server.mcaplog.visuals import TfEncoder, link_tree
 from wbik.server.zenoh_config import ZenohOptions
 
 from wbik_client import WbikClient
@@ -107,10 +108,62 @@ def test_joint_states_targets_and_markers(logged):
         assert [(p.position.x, p.position.y, p.position.z) for p in poses.poses] == targets
         [entity] = scene.entities
         assert len(entity.spheres) == 4 and len(entity.cubes) == 1
-        assert len(entity.lines[0].indices) == 2 * (len(entity.lines[0].points) - 1)
+        [skeleton] = entity.lines
+        assert len(skeleton.indices) == 2 * (len(skeleton.points) - 1)
+        b, o = reply.base.position, reply.base.orientation
+        at = Configuration(ROBOT, ROBOT.make_q([b.x, b.y, b.z], [o.x, o.y, o.z, o.w], np.array(reply.joint_positions)))
+        # the points of this reply (the line list is kept and refilled), one per link at its origin
+        origins = [at.data.oMf[fid].translation for fid, _ in link_tree(ROBOT)]
+        assert np.allclose([(p.x, p.y, p.z) for p in skeleton.points], origins, rtol=0, atol=1e-14)
+        links = [ROBOT.model.frames[fid].name for fid, _ in link_tree(ROBOT)]
+        assert {(links[i], links[j]) for i, j in zip(skeleton.indices[::2], skeleton.indices[1::2])} == {
+            (ROBOT.model.frames[parent].name, ROBOT.model.frames[fid].name)
+            for fid, parent in link_tree(ROBOT) if parent is not None}
         residual = {r.name: r.residual for r in reply.residuals}
         for t, s in zip(req.feet, entity.spheres):
             reached = residual[t.frame] <= 1e-6
             assert (s.color.g > s.color.r) == reached
     unreachable = by_topic["/wbik/go1/scene"][-1][1].entities[0].spheres[0]
     assert unreachable.color.r > unreachable.color.g  # the out-of-reach foot is shown red
+
+
+def plain_transforms(robot, oMf, stamp, prefix: str = "") -> bytes:
+    """``/tf``'s transforms built as the schema reads, one message per link (what TfEncoder assembles):
+    a link fixed to its parent (the same joint) at its transform in the standing configuration."""
+    from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
+
+    frames = robot.model.frames
+    stand = Configuration(robot, robot.q_stand).data.oMf
+    out = FrameTransforms()
+    for fid, parent in link_tree(robot):
+        fixed = parent is not None and frames[fid].parentJoint == frames[parent].parentJoint
+        T = oMf[fid] if parent is None else (stand if fixed else oMf)[parent].actInv((stand if fixed else oMf)[fid])
+        x, y, z, w = pin.Quaternion(T.rotation).coeffs()
+        t = out.transforms.add(parent_frame_id="world" if parent is None else prefix + robot.model.frames[parent].name,
+                               child_frame_id=prefix + robot.model.frames[fid].name, timestamp=stamp)
+        t.translation.x, t.translation.y, t.translation.z = T.translation
+        t.rotation.x, t.rotation.y, t.rotation.z, t.rotation.w = x, y, z, w
+    return out.SerializeToString()
+
+
+@pytest.mark.parametrize("name", ["go1", "solo12", "talos"])
+def test_tf_encoder_gives_the_bytes_of_the_plain_message(name):
+    """Byte for byte, at random configurations and at timestamps of every encoded length (0, seconds
+    only, nanoseconds only, both), the kept tags and lengths of one length reused for another."""
+    from google.protobuf.timestamp_pb2 import Timestamp
+
+    robot = load_robot(name)
+    tree = link_tree(robot)
+    encoders = {prefix: TfEncoder(robot, tree, prefix) for prefix in ("", "plan/")}
+    rng = np.random.default_rng(7)
+    lo = np.maximum(robot.model.lowerPositionLimit, -2.0)
+    hi = np.minimum(robot.model.upperPositionLimit, 2.0)
+    for ns in (0, 3, 5 * 10**9, 1_766_500_000_123_456_789, 1_766_500_000 * 10**9, 17, 1_766_500_000_000_000_001):
+        q = pin.randomConfiguration(robot.model, lo, hi)
+        q[7:] = rng.uniform(lo[7:], hi[7:])
+        at = Configuration(robot, q)
+        stamp = Timestamp()
+        stamp.FromNanoseconds(ns)
+        for prefix, enc in encoders.items():
+            assert enc.encode(at.data.oMf, stamp) == plain_transforms(robot, at.data.oMf, stamp, prefix), (ns, prefix)
+

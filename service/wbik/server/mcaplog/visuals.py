@@ -112,8 +112,10 @@ class TfEncoder:
     ``FrameTransform`` is assembled from its timestamp (once per update), its frame names and —
     for a link fixed to its parent (same pinocchio joint), whose relative transform is a
     constant — its translation and rotation, serialised here once; only the root and the links
-    behind a moving joint are computed per update. :meth:`encode` gives the bytes of the
-    ``transforms`` field; the encodings of several robots concatenated are one message holding all.
+    behind a moving joint are computed per update. A constant entry's tag and length depend only on
+    the length of the timestamp's encoding, so they are kept per timestamp length. :meth:`encode`
+    gives the bytes of the ``transforms`` field; the encodings of several robots concatenated are
+    one message holding all.
     """
 
     def __init__(self, robot: Robot, tree: list[tuple[int, int | None]], prefix: str = ""):
@@ -139,22 +141,30 @@ class TfEncoder:
                 self._parts.append((names.SerializeToString(), fid, parent))
                 moving = FrameTransform()
                 self._moving[len(self._parts) - 1] = (moving, moving.translation, moving.rotation)
+        # the tag and length of every constant entry (None for a moving one), by the length of the timestamp part
+        self._prefixes: dict[int, list[bytes | None]] = {}
 
     def encode(self, oMf: Any, stamp: Timestamp) -> bytes:
         """``T = (⁰T_parent)⁻¹ · ⁰T_child`` for every link (``⁰T_root`` for the root), from the
         placements ``oMf`` of a forward kinematics, stamped ``stamp``."""
         head = FrameTransform(timestamp=stamp).SerializeToString()
-        out = []
+        n = len(head)
+        prefixes = self._prefixes.get(n)
+        if prefixes is None:
+            prefixes = self._prefixes[n] = [None if fid is not None else _TRANSFORMS_TAG + _VarintBytes(n + len(const))
+                                            for const, fid, _ in self._parts]
+        out: list[bytes] = []
         xyzquat, moving = pin.SE3ToXYZQUAT, self._moving
         for k, (const, fid, parent) in enumerate(self._parts):
-            if fid is None:
-                entry = head + const
+            prefix = prefixes[k]
+            if prefix is not None:
+                out += (prefix, head, const)
             else:
                 T = oMf[fid] if parent is None else oMf[parent].actInv(oMf[fid])
                 msg, t, r = moving[k]
                 t.x, t.y, t.z, r.x, r.y, r.z, r.w = xyzquat(T).tolist()  # the quaternion of _quat(T.rotation)
-                entry = head + const + msg.SerializeToString()
-            out.append(_TRANSFORMS_TAG + _VarintBytes(len(entry)) + entry)
+                pose = msg.SerializeToString()
+                out += (_TRANSFORMS_TAG, _VarintBytes(n + len(const) + len(pose)), head, const, pose)
         return b"".join(out)
 
 
@@ -178,8 +188,19 @@ class VisualChannels:
         self.walk = WalkVisuals(robot, lambda p: TfEncoder(robot, self._tree, p), self.prefix, mcap.log, walk_rate,
                                 TOPIC_TF, TOPIC_JOINTS)
         index = {fid: k for k, (fid, _) in enumerate(self._tree)}
-        self._skeleton_indices = [i for fid, parent in self._tree if parent is not None
-                                  for i in (index[parent], index[fid])]
+        # the skeleton's line list, kept and refilled: one point per link, at its origin (46 for a Go1:
+        # building them afresh was most of a solve's visual update); doubles only, so its arena does
+        # not grow (see refilled.py). The origins come from the joints' placements (a link's origin is
+        # its joint's placement applied to the link's constant offset), in one numpy product: reading
+        # 46 frame placements from pinocchio one by one cost three times as much.
+        frames = robot.model.frames
+        self._link_joint = np.array([frames[fid].parentJoint for fid, _ in self._tree])
+        self._link_offset = np.array([frames[fid].placement.translation for fid, _ in self._tree])
+        self._skeleton = LinePrimitive(type=LinePrimitive.LINE_LIST, thickness=0.012, color=_GREY,
+                                       pose=Pose(orientation=Quaternion(w=1.0)),
+                                       indices=[i for fid, parent in self._tree if parent is not None
+                                                for i in (index[parent], index[fid])])
+        self._skeleton_points = [self._skeleton.points.add() for _ in self._tree]
         self._requests: collections.deque[bytes] = collections.deque(maxlen=64)  # recent requests, raw
         self._last_ns: int | None = None
         self._queue = PolledQueue(queue_size)  # the writer thread feeds it without a wake-up per message
@@ -260,12 +281,11 @@ class VisualChannels:
 
         time.sleep(0)
         entity = SceneEntity(timestamp=stamp, frame_id=WORLD, id="wbik")
-        skeleton = LinePrimitive(type=LinePrimitive.LINE_LIST, thickness=0.012, color=_GREY,
-                                 pose=Pose(orientation=Quaternion(w=1.0)), indices=self._skeleton_indices)
-        for fid, _ in self._tree:
-            x, y, z = oMf[fid].translation
-            skeleton.points.append(Point3(x=x, y=y, z=z))
-        entity.lines.append(skeleton)
+        H = np.array([M.homogeneous for M in conf.data.oMi])[self._link_joint]
+        origins = np.einsum("kij,kj->ki", H[:, :3, :3], self._link_offset) + H[:, :3, 3]
+        for point, (x, y, z) in zip(self._skeleton_points, origins.tolist()):
+            point.x, point.y, point.z = x, y, z
+        entity.lines.append(self._skeleton)  # a copy
         if req is not None:
             residual = {tr.name: tr.residual for tr in reply.residuals}
             tol = req.options.tolerance or self.tolerance
