@@ -82,6 +82,13 @@ def test_mistakes_in_flags_and_files_are_exit_2_in_one_line(tmp_path):
         "demo-fixed-base": (["demo", "--robot", "planar2"], "planar2 has a fixed base"),
         "serve-bad-terrain": (["serve", "--terrain", "lava:3", "--no-log"], "lava"),
         "serve-bad-walk-rate": (["serve", "--log-walk-visual-rate", "-1", "--no-log"], "--log-walk-visual-rate must"),
+        "serve-bad-visual-rate": (["serve", "--log-visual-rate", "nan", "--no-log"], "--log-visual-rate must"),
+        # values the log's writer would refuse in its own process (a traceback there, a service without a log)
+        "serve-bad-flush": (["serve", "--log-flush", "0"], "--log-flush must be a time in seconds > 0, got 0.0"),
+        "serve-bad-rotation": (["serve", "--log-max-duration", "-5"],
+                               "--log-max-duration must be a time in seconds >= 0 (0: never rotate), got -5.0"),
+        "serve-bad-size": (["serve", "--log-max-size=-3M"], "--log-max-size must be a size > 0"),
+        "serve-bad-queue": (["serve", "--log-queue", "0", "--no-log"], "--log-queue must be a message count > 0"),
         "serve-bad-config": (["serve", "--config", str(tmp_path / "bad.toml")],
                              "'log_dri' is not a flag of `wbik serve` (did you mean 'log-dir'?)"),
         "walk-missing-script": (["walk", str(tmp_path / "walk.json"), "--connect", dead], "No such file"),

@@ -205,6 +205,54 @@ def test_rotation_by_duration(tmp_path):
     assert all(len(f) <= 1 for f in found)
 
 
+def test_a_rotated_log_holds_one_files_index_in_memory(tmp_path):
+    """MCAP's writer keeps every chunk's index (for the file's summary) until the file is finished:
+    one endless file grows by each chunk, a rotated one only until its next file."""
+    import tracemalloc
+
+    n = 6000
+
+    def grown(name: str, **rotation) -> int:
+        log = McapLog(tmp_path / f"{name}.mcap", chunk_size=256, flush_interval=60.0, **rotation)  # a chunk a message
+        log.log(TOPIC, solve_pb2.SolveRequest, req_bytes(-1), 1)
+        assert wait_until(lambda: log.stats.written == 1, 10.0)
+        before = tracemalloc.get_traced_memory()[0]
+        for k in range(n):
+            log.log(TOPIC, solve_pb2.SolveRequest, req_bytes(k), 10_000 + k)
+            if k % 500 == 0:
+                assert wait_until(lambda k=k: log.stats.written >= k + 1, 10.0)  # no drops: the queue is drained
+        assert wait_until(lambda: log.stats.written == n + 1, 30.0)
+        held = tracemalloc.get_traced_memory()[0] - before
+        stats = log.close()
+        assert stats.dropped == 0
+        chunks = 0
+        for path in stats.paths:
+            with open(path, "rb") as f:
+                chunks += len(make_reader(f).get_summary().chunk_indexes)
+        return held, chunks
+
+    tracemalloc.start()
+    try:
+        (endless, chunks), (rotated, rotated_chunks) = grown("endless"), grown("rotated", max_bytes=60_000)
+    finally:
+        tracemalloc.stop()
+    assert chunks > 500 and rotated_chunks >= chunks - 1, (chunks, rotated_chunks)
+    assert 200 < endless / chunks < 5000, endless / chunks  # bytes held per chunk written, in one file
+    assert rotated < endless / 4, (rotated, endless)
+    assert len(list(tmp_path.glob("rotated*.mcap"))) >= 5
+
+
+def test_serve_rotates_its_log_every_hour_unless_told_otherwise():
+    from wbik.server.cli.serve import log_options
+
+    from wbik_client.cli import build_parser
+
+    assert AppOptions().log_max_duration == 3600.0
+    for argv, expect in (([], 3600.0), (["--log-max-duration", "0"], None), (["--log-max-duration", "60"], 60.0)):
+        args = build_parser(["serve", *argv]).parse_args(["serve", *argv])
+        assert log_options(args)["log_max_duration"] == expect, argv
+
+
 def test_overflow_drops_are_counted_warned_and_never_block(tmp_path, caplog):
     gate = threading.Event()
     log = McapLog(tmp_path / "drops.mcap", queue_size=10, warn_interval=0.0)

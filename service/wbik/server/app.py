@@ -35,7 +35,10 @@ class AppOptions:
     log_path: str | None = None           # explicit file instead of logs/<start time>.mcap
     flush_interval: float = 0.1          # seconds between chunk flushes: the most a SIGKILL can lose
     log_max_bytes: int | None = None      # rotate to NAME.001.mcap, ... when a file reaches this size
-    log_max_duration: float | None = None  # ... or after this many seconds
+    # ... or after this many seconds (None: never). A file's summary index (MCAP's chunk index, ~1.2 kB
+    # per chunk, ten chunks a second while busy) is held in memory until the file is finished: a
+    # new file every hour bounds it (~40 MiB) where one endless file grew without end.
+    log_max_duration: float | None = 3600.0
     log_queue_size: int = 65536           # messages waiting for the writer; beyond that they are dropped and counted
     log_visuals: bool = True              # Foxglove channels (/tf, /joint_states, targets, scene, /robot_description)
     log_visual_rate: float = 10.0         # at most this many visual updates per second of log time (0: every reply)

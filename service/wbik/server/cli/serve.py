@@ -127,8 +127,9 @@ def log_args(p: argparse.ArgumentParser) -> None:
                    help="chunk flush cadence: the most a crash can lose (default 0.1)")
     g.add_argument("--log-max-size", type=parse_size, metavar="SIZE",
                    help="rotate to a new file at this size, e.g. 512M")
-    g.add_argument("--log-max-duration", type=float, metavar="SECONDS",
-                   help="rotate to a new file after this many seconds")
+    g.add_argument("--log-max-duration", type=float, default=3600.0, metavar="SECONDS",
+                   help="rotate to a new file after this many seconds (default 3600; 0: never). A file's "
+                        "index is held in memory until the file is finished, ~40 MiB an hour at 1 kHz")
     g.add_argument("--log-queue", type=int, default=65536, metavar="N",
                    help="writer queue length; beyond it messages are dropped and counted (default 65536)")
     g.add_argument("--no-log-visuals", action="store_true",
@@ -154,15 +155,27 @@ def _rate(value: float, flag: str) -> float:
     return value
 
 
+def _positive(value: float | None, flag: str, what: str, zero: str = "") -> float | None:
+    """``value`` finite and > 0 (>= 0 when ``zero`` says what 0 means), or CliError; None stays None."""
+    if value is None or (value == value and (0 < value or (zero and value == 0)) and value < float("inf")):
+        return value
+    raise CliError(f"{flag} must be {what} {'>= 0' if zero else '> 0'}{f' ({zero})' if zero else ''}, got {value!r}")
+
+
 def log_options(args) -> dict[str, Any]:
-    """AppOptions fields from the flags of :func:`log_args`."""
+    """AppOptions fields from the flags of :func:`log_args` (CliError for a value the writer would refuse:
+    checked here, before its process starts, even with --no-log)."""
+    _positive(args.log_flush, "--log-flush", "a time in seconds")
+    _positive(args.log_max_size, "--log-max-size", "a size")
+    _positive(args.log_max_duration, "--log-max-duration", "a time in seconds", zero="0: never rotate")
+    _positive(args.log_queue, "--log-queue", "a message count")
     return {
         "flush_interval": args.log_flush,
         "log_max_bytes": args.log_max_size,
-        "log_max_duration": args.log_max_duration,
+        "log_max_duration": args.log_max_duration or None,  # 0: one file, however long
         "log_queue_size": args.log_queue,
         "log_visuals": not args.no_log_visuals,
-        "log_visual_rate": args.log_visual_rate,
+        "log_visual_rate": _rate(args.log_visual_rate, "--log-visual-rate"),
         "log_walk_visual_rate": _rate(args.log_walk_visual_rate, "--log-walk-visual-rate"),
         "log_recover": not args.no_log_recover,
         "log_process": False if args.log_in_process else None,
