@@ -242,6 +242,18 @@ def test_a_rotated_log_holds_one_files_index_in_memory(tmp_path):
     assert len(list(tmp_path.glob("rotated*.mcap"))) >= 5
 
 
+@pytest.mark.parametrize("writer", [{"flush_interval": 0.0}, {"max_duration": -5.0}, {"max_bytes": 0},
+                                    {"flush_interval": float("nan")}])
+def test_writer_options_it_would_refuse_fail_before_its_process_starts(tmp_path, writer):
+    from wbik.server.mcaplog.process import LogProcess
+
+    with pytest.raises(ValueError, match="must be positive"):
+        McapLog(tmp_path / "a.mcap", **writer)
+    with pytest.raises(ValueError, match="must be positive"):
+        LogProcess(tmp_path / "b.mcap", writer=writer)
+    assert list(tmp_path.iterdir()) == []  # no file, no folder, no process writing one
+
+
 def test_serve_rotates_its_log_every_hour_unless_told_otherwise():
     from wbik.server.cli.serve import log_options
 

@@ -52,7 +52,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from .writer import LogStats, PolledQueue, QueuedTap
+from .writer import LogStats, PolledQueue, QueuedTap, check_options
 
 log = logging.getLogger("wbik.log")
 
@@ -223,6 +223,7 @@ class LogProcess(LogSender):
 
     def __init__(self, path: str | Path, *, queue_size: int = 65536, writer: dict | None = None,
                  visuals: dict | None = None, start_timeout: float = 60.0, nice: int = 0):
+        check_options(**(writer or {}))  # as McapLog would: fail here, not in the child
         first = Path(path)
         first.parent.mkdir(parents=True, exist_ok=True)  # as McapLog: fail here, not in the child
         if not os.access(first.parent, os.W_OK):

@@ -28,6 +28,7 @@ import collections
 import datetime as _dt
 import fcntl
 import logging
+import math
 import os
 import queue
 import threading
@@ -161,6 +162,18 @@ class LogStats:
     rotations: int = 0
 
 
+def check_options(*, flush_interval: float = 0.1, max_bytes: int | None = None, max_duration: float | None = None,
+                  **_: Any) -> None:
+    """ValueError for writer options :class:`McapLog` refuses; the writer process's parent calls it
+    before the process starts, so that a bad option fails there, in one line, not in the child."""
+    if not (flush_interval > 0 and math.isfinite(flush_interval)):
+        raise ValueError(f"flush_interval must be positive, got {flush_interval}")
+    if max_bytes is not None and max_bytes <= 0:
+        raise ValueError(f"max_bytes must be positive, got {max_bytes}")
+    if max_duration is not None and not (max_duration > 0 and math.isfinite(max_duration)):
+        raise ValueError(f"max_duration must be positive, got {max_duration}")
+
+
 class QueuedTap:
     """What every log front end shares: ``log()`` appends to a bounded :class:`PolledQueue` and
     counts a drop instead of waiting when it is full or the log no longer accepts messages."""
@@ -211,12 +224,7 @@ class McapLog(QueuedTap):
         fsync: bool = False,
         warn_interval: float = 1.0,
     ):
-        if not flush_interval > 0:
-            raise ValueError(f"flush_interval must be positive, got {flush_interval}")
-        if max_bytes is not None and max_bytes <= 0:
-            raise ValueError(f"max_bytes must be positive, got {max_bytes}")
-        if max_duration is not None and max_duration <= 0:
-            raise ValueError(f"max_duration must be positive, got {max_duration}")
+        check_options(flush_interval=flush_interval, max_bytes=max_bytes, max_duration=max_duration)
         self.first_path = Path(path)
         self.first_path.parent.mkdir(parents=True, exist_ok=True)
         self.flush_interval = float(flush_interval)
