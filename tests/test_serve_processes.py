@@ -255,6 +255,30 @@ def test_a_worker_that_cannot_start_stops_the_service_with_one_line(tmp_path):
     assert any(t.startswith("the solve worker could not start: ZError") and "Traceback" in t for t in lines), lines
 
 
+@pytest.mark.parametrize("role", ["solve", "stream"])
+def test_a_worker_that_dies_before_its_configuration_stops_the_start_and_says_so(tmp_path, role):
+    """The processes start at once and wait for their configuration: one that dies meanwhile (here
+    killed) is told apart from one that fails to start, and nothing is left running."""
+    from wbik.server.app import AppOptions
+    from wbik.server.stream import StreamOptions
+    from wbik.server.supervisor import ServiceFailed, Supervisor
+
+    class Killing(Supervisor):
+        def _spawn(self, w, configure=True):
+            super()._spawn(w, configure)
+            if w.role == role:
+                w.proc.kill()
+                w.proc.wait(10)
+
+    opts = AppOptions(zenoh=ZenohOptions(listen=[f"tcp/127.0.0.1:{free_port()}"]), log_path=str(tmp_path / "k.mcap"),
+                      stream=StreamOptions())
+    sup = Killing(opts)
+    with pytest.raises(ServiceFailed, match=f"the {role} worker could not start: killed by SIGKILL"):
+        sup.start()
+    assert all(w.proc.poll() is not None for w in sup.workers.values())
+    assert is_finished(tmp_path / "k.mcap")
+
+
 def test_with_the_writer_on_a_thread_of_the_supervisor_every_process_still_logs(tmp_path):
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     log = tmp_path / "serve.mcap"

@@ -220,7 +220,11 @@ class Supervisor:
                 self._spawn(w, configure=False)
             self._await_log()
             for w in self.workers.values():
-                send_config(w.control, w.config)
+                try:  # one that ended while the ones before it started has no control socket left
+                    if w.control is not None:
+                        send_config(w.control, w.config)
+                except OSError:  # it ended just now: its reader reports the end, and it is said below
+                    pass
                 if not self._await_ready(w, START_TIMEOUT_S):
                     fault = w.fault or {}
                     why = fault.get("error") or self._exit_text(w)
