@@ -19,16 +19,20 @@ DEFAULT_BACKEND = "daqp"
 _DIRECT = {"daqp": DaqpBackend, "proxqp": ProxqpBackend, "osqp": OsqpBackend}
 
 
-@functools.cache
 def available_backends() -> list[str]:
-    """The backends a solver can use here: daqp, proxqp and osqp (direct) and what qpsolvers finds installed.
+    """The backends a solver can use here: daqp, proxqp and osqp (direct) and what qpsolvers finds installed
+    (a fresh list each call: the caller may change it)."""
+    return list(_installed())
 
-    qpsolvers is imported here, on first use, not with the core: it imports scipy's optimisers and
+
+@functools.cache
+def _installed() -> tuple[str, ...]:
+    """qpsolvers is imported here, on first use, not with the core: it imports scipy's optimisers and
     sparse matrices and probes every solver it knows, half a second that a tool reading a log or a
     worker that never leaves daqp should not pay."""
     import qpsolvers
 
-    return sorted(set(_DIRECT) | set(qpsolvers.available_solvers))
+    return tuple(sorted(set(_DIRECT) | set(qpsolvers.available_solvers)))
 
 
 def make_backend(name: str) -> Backend:
