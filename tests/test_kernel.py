@@ -147,8 +147,9 @@ def test_a_builder_filled_from_another_configuration_follows_its_data():
         assert a._kernel is not None and a._kernel.data is c.data
 
 
-def test_limits_the_kernel_does_not_hold_still_bound_the_step():
-    """A velocity limit stays with Python: the kernel's box and its own are intersected."""
+def test_the_velocity_limit_in_the_kernel_bounds_and_checks_the_step_as_numpy_does():
+    """The joint velocity limit is a speed segment of the kernel: its box intersected with the
+    position limit's, and a step beyond it refused, as on the numpy path; a new dt reaches the kernel."""
     robot = load_robot("go1")
     tasks = _tasks(robot, np.random.default_rng(2))
     vel = JointVelocityLimit(robot, dt=1e-3)
@@ -157,10 +158,99 @@ def test_limits_the_kernel_does_not_hold_still_bound_the_step():
     for x in (a, b):
         x.fill(c)
         x.fill_constraints(c)
+    assert a._python_limits == [] and b._kernel is None  # the kernel holds both limits
     np.testing.assert_array_equal(a.lb, b.lb)
     np.testing.assert_array_equal(a.ub, b.ub)
     assert np.isfinite(a.lb[robot.idx_v]).all() and (a.ub[robot.idx_v] <= robot.v_max * 1e-3 + 1e-15).all()
     assert a.unconstrained(c) is None and b.unconstrained(c) is None  # 1 ms of travel does not admit the step
+    vel.dt = 10.0  # ten seconds of travel: the box is the position limit's again, and the step is admitted
+    for x in (a, b):
+        x.fill_constraints(c)
+    np.testing.assert_array_equal(a.lb, b.lb)
+    np.testing.assert_array_equal(a.ub, b.ub)
+    xa, xb = a.unconstrained(c), b.unconstrained(c)
+    assert xa is not None and xb is not None
+    assert np.abs(xa - xb).max() <= 1e-10 * (1.0 + np.abs(xb).max())
+    # the kernel's check against its own bound, a joint at a time: just inside admitted, just beyond not
+    step = robot.v_max * 10.0
+    j = int(np.argmax(np.abs(xa[robot.idx_v]) / step))
+    ratio = abs(xa[robot.idx_v][j]) / step[j]
+    for scale, admitted in ((ratio * (1 + 1e-9), True), (ratio * (1 - 1e-9), False)):
+        vel.scale = scale
+        vel.dt = 10.0 * (1 + 1e-12) if admitted else 10.0  # a dt change recomputes the step with the new scale
+        for x in (a, b):
+            x.fill(c)
+            x.fill_constraints(c)
+        assert (a.unconstrained(c) is not None) == admitted == (b.unconstrained(c) is not None)
+
+
+@pytest.mark.parametrize("name", robot_names())
+def test_shaped_rows_equal_the_numpy_path_for_every_kind_of_feedforward(name):
+    """Gains on every task, a 3-row feedforward on position tasks, a 3- and a 6-row one on pose
+    tasks, none on some: the kernel's shaping gives the rows of the numpy path to the bit."""
+    robot = load_robot(name)
+    rng = np.random.default_rng(11)
+    tasks = _tasks(robot, rng)
+    frames = [t for t in tasks if isinstance(t, (FramePositionTask, FramePoseTask))]
+    a, b = _pair(robot, tasks, [JointPositionLimit(robot)])
+    a.shaping(True)
+    b.shaping(True)
+    ca, cb = Configuration(robot, robot.q_stand), Configuration(robot, robot.q_stand)
+    for k, q in enumerate(_configs(robot, rng, 8)):
+        for i, t in enumerate(frames):
+            t.gain = [1.0, 0.25, 0.5, 1.0][(i + k) % 4]
+            rows = [None, 3, t.dim][(i + k) % 3]
+            t.feedforward = None if rows is None else rng.normal(0, 0.01, rows)
+        ca.update(q)
+        cb.update(q)
+        a.fill(ca)
+        b.fill(cb)
+        np.testing.assert_array_equal(a.Je, b.Je)
+        np.testing.assert_array_equal(a.WJe, b.WJe)
+    frames[0].feedforward[0] += 0.5  # written in place: the kernel reads it
+    a.fill(ca)
+    b.fill(cb)
+    np.testing.assert_array_equal(a.Je, b.Je)
+
+
+def test_a_task_laid_out_again_keeps_its_gain_and_feedforward():
+    """A task taken into another builder's filler carries its gain and feedforward there, and the
+    first builder takes it back at its next fill (the same rows as a builder made afresh)."""
+    robot = load_robot("go1")
+    rng = np.random.default_rng(13)
+    tasks = _tasks(robot, rng)
+    foot = tasks[0]
+    foot.gain, foot.feedforward = 0.3, [0.01, -0.02, 0.005]
+    first = QPBuilder(robot, tasks, [JointPositionLimit(robot)])
+    first.shaping(True)
+    c = Configuration(robot, robot.q_stand)
+    first.fill(c)
+    before = first.Je.copy()
+    second = QPBuilder(robot, tasks[:2], [JointPositionLimit(robot)])  # takes the foot's storage
+    second.shaping(True)
+    second.fill(c)
+    assert foot.gain == 0.3 and foot.feedforward.tolist() == [0.01, -0.02, 0.005]
+    first.fill(c)
+    np.testing.assert_array_equal(first.Je, before)
+    foot.feedforward = None
+    first.fill(c)
+    fresh = QPBuilder(robot, tasks, [JointPositionLimit(robot)], native=False)
+    fresh.shaping(True)
+    fresh.fill(c)
+    np.testing.assert_array_equal(first.Je, fresh.Je)
+
+
+@pytest.mark.parametrize("bad", [[0.1, 0.2], np.zeros(5), np.zeros((3, 2)), 0.5])
+def test_a_feedforward_of_the_wrong_size_is_refused(bad):
+    robot = load_robot("go1")
+    t = FramePositionTask(robot.feet[0], np.zeros(3))
+    with pytest.raises(ValueError, match="feedforward"):
+        t.feedforward = bad
+    b = QPBuilder(robot, [t], [JointPositionLimit(robot)])
+    b.fill(Configuration(robot, robot.q_stand))  # laid out: the filler's array holds it now
+    with pytest.raises(ValueError):
+        t.feedforward = bad
+    assert t.feedforward is None
 
 
 @st.composite
@@ -220,7 +310,7 @@ def test_the_kernel_refuses_arrays_it_cannot_read():
 def test_a_kernel_that_never_initialised_or_failed_to_refuses_every_call():
     Kernel = kernel._step.Kernel
     bare = Kernel.__new__(Kernel)
-    for call in (lambda: bare.solve(np.zeros(3)), bare.product, lambda: bare.fill(np.zeros(3)),
+    for call in (lambda: bare.solve(np.zeros(3)), bare.product, bare.shape, lambda: bare.fill(np.zeros(3)),
                  lambda: bare.bounds(np.zeros(3))):
         with pytest.raises(RuntimeError, match="not initialised"):
             call()
@@ -229,7 +319,8 @@ def test_a_kernel_that_never_initialised_or_failed_to_refuses_every_call():
     b.fill(Configuration(robot, robot.q_stand))
     k = b._kernel._k
     with pytest.raises(ValueError):  # a second __init__ with an M of the wrong shape
-        k.__init__(b._kernel._jw, [], [], [], b.Je, b.w, b.WJe, np.zeros((3, 3)), b._kernel.x, b.lb, b.ub, robot.nq)
+        k.__init__(b._kernel._jw, [], [], [], [], b.Je, b.w, b.WJe, np.zeros((3, 3)), b._kernel.x, b.lb, b.ub,
+                   robot.nq)
     with pytest.raises(RuntimeError, match="not initialised"):
         k.product()
 

@@ -205,12 +205,23 @@ class QPBuilder:
             if rest is not None:
                 fills.append((rest, Jv, ev))
         fills += [(f.fill, Av, bv) for f, Av, bv in self._hard_views]
-        held = [(lim, lim.native_box()) for lim in self.limits]
-        boxes = [box for _, box in held if box is not None]
-        self._kernel = kernel.StepKernel(config.data, self.robot.nq, frames, postures, boxes, self.Je, self.w,
+        boxes: list[kernel.BoxSegment] = []
+        speeds: list[kernel.SpeedSegment] = []
+        self._python_limits = []
+        for lim in self.limits:
+            box, speed = lim.native_box(), lim.native_speed()
+            if box is not None:
+                boxes.append(box)
+            elif speed is not None:
+                speeds.append(speed)
+            else:
+                self._python_limits.append(lim)
+        self._kernel = kernel.StepKernel(config.data, self.robot.nq, frames, postures, boxes, speeds, self.Je, self.w,
                                          self.WJe, self.M, self.lb, self.ub)
         self._python_fills = fills
-        self._python_limits = [lim for lim, box in held if box is None]
+        # the soft fillers whose segments the kernel shapes (FrameRows) are shaped there; the rest here
+        self._python_shapes = [(f.shape, ev) for f, _, ev in self._views if not f.shaped_by_kernel]
+        self._python_shapes += [(f.shape, bv) for f, _, bv in self._hard_views]
 
     def fill(self, config: Configuration) -> None:
         """Rows of every task and P, c at ``config`` (its kinematics already computed)."""
@@ -226,16 +237,18 @@ class QPBuilder:
         if k is not None and not self._shaped:
             k.fill(config.q)
             return
-        if k is not None:
+        if k is not None:  # shaped: the kernel's rows, gains and feedforward, then the other fillers'
             k.rows(config.q)
+            k.shape()
+            for shape, e in self._python_shapes:
+                shape(e)
+            k.product()
+            return
         if self._shaped:
             for f, _, ev in self._views:
                 f.shape(ev)
             for f, _, bv in self._hard_views:
                 f.shape(bv)
-        if k is not None:
-            k.product()
-            return
         np.multiply(self.Je, self._wcol, out=self.WJe)
         np.dot(self._WJeT, self.WJe, out=self.M)
 

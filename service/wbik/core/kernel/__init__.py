@@ -41,9 +41,11 @@ if _step is not None:
     except ImportError as exc:
         kalman, WHY_NOT = None, f"the compiled Kalman kernel is not built ({exc}); run `make .venv/.installed`"
 
-FrameSegment = tuple[np.ndarray, np.ndarray, list[int], np.ndarray, np.ndarray]
+# (translation, target, support columns, J rows, e rows, gain (1), feedforward (6), feedforward rows (1))
+FrameSegment = tuple[np.ndarray, np.ndarray, list[int], np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 PostureSegment = tuple[list[int], np.ndarray, np.ndarray]
 BoxSegment = tuple[list[int], list[int], np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+SpeedSegment = tuple[list[int], np.ndarray]  # (v indices, v_max·dt per joint)
 
 
 def support_columns(model: pin.Model, frame_id: int) -> list[int]:
@@ -70,24 +72,25 @@ def refine_box(P: np.ndarray, c: np.ndarray, lb: np.ndarray, ub: np.ndarray, x0:
 class StepKernel:
     """The compiled rows, product and solve over one builder's buffers and one pinocchio Data.
 
-    ``frames``, ``postures`` and ``boxes`` are the segments the builder's fillers and limits hand
-    over (views into its buffers); ``Je``, ``w``, ``WJe``, ``M``, ``lb``, ``ub`` are the builder's own
-    arrays; ``x`` receives the step.
+    ``frames``, ``postures``, ``boxes`` and ``speeds`` are the segments the builder's fillers and
+    limits hand over (views into its buffers and theirs); ``Je``, ``w``, ``WJe``, ``M``, ``lb``, ``ub``
+    are the builder's own arrays; ``x`` receives the step.
     """
 
     def __init__(self, data: pin.Data, nq: int, frames: Sequence[FrameSegment], postures: Sequence[PostureSegment],
-                 boxes: Sequence[BoxSegment], Je: np.ndarray, w: np.ndarray, WJe: np.ndarray, M: np.ndarray,
-                 lb: np.ndarray, ub: np.ndarray):
+                 boxes: Sequence[BoxSegment], speeds: Sequence[SpeedSegment], Je: np.ndarray, w: np.ndarray,
+                 WJe: np.ndarray, M: np.ndarray, lb: np.ndarray, ub: np.ndarray):
         if _step is None:
             raise RuntimeError(WHY_NOT)
         self.data = data
         self.x = np.zeros(Je.shape[1] - 1)
         self._jw = data.J  # a view of pinocchio's world joint Jacobians, updated in place
-        self._k = _step.Kernel(self._jw, list(frames), list(postures), list(boxes), Je, w, WJe, M, self.x, lb, ub,
-                               int(nq))
+        self._k = _step.Kernel(self._jw, list(frames), list(postures), list(boxes), list(speeds), Je, w, WJe, M,
+                               self.x, lb, ub, int(nq))
         self.fill = self._k.fill        # fill(q): every segment's rows, then the product
         self.rows = self._k.rows        # rows(q): the segments' rows only (gains and feedforward come next)
+        self.shape = self._k.shape      # shape(): the frame segments' gains and feedforward
         self.product = self._k.product  # product(): WJe and M
-        self.bounds = self._k.bounds    # bounds(q): lb, ub from ±inf and the box segments
-        self.solve = self._k.solve      # solve(q) -> 0: x = P⁻¹(−c), admitted by every box; −1: a box refuses;
+        self.bounds = self._k.bounds    # bounds(q): lb, ub from ±inf, the box and the speed segments
+        self.solve = self._k.solve      # solve(q) -> 0: x = P⁻¹(−c), admitted by every segment; −1: one refuses;
         #                                  > 0: LAPACK's info (P not positive definite)

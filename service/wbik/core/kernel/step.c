@@ -8,7 +8,9 @@
  *
  *   frame segment:   J (6 × nv) = the frame's LOCAL_WORLD_ALIGNED Jacobian from pinocchio's world
  *                    joint Jacobians data.J over the columns that support the frame's joint,
- *                    e[0:3] = target − p (the frame origin p from data.oMf);
+ *                    e[0:3] = target − p (the frame origin p from data.oMf); shaped (shape()):
+ *                    e ← gain·e, then e[0:n] += feedforward[0:n] (the task's gain and its
+ *                    feedforward of n rows, read from the filler's arrays at each call);
  *   posture segment: e = ref − q[idx];
  *   product:         WJe = Je ∘ w (row by row), M = WJeᵀ WJe summed row by row over the non-zero
  *                    entries of each weighted row (the rows of a frame task touch a leg's columns
@@ -16,9 +18,11 @@
  *   box segment:     a joint position limit's box on the step, lb_v = max(lb_v, min(q_min − q_j, 0)),
  *                    ub_v = min(ub_v, max(q_max − q_j, 0)), and whether q_j + Δq_j stays within
  *                    [q_min, q_max] (|q_j + Δq_j − mid| − half ≤ 0);
+ *   speed segment:   a joint velocity limit's box, lb_v = max(lb_v, −s_j), ub_v = min(ub_v, s_j) with
+ *                    s_j = v_max·dt, and whether |Δq_j| ≤ s_j;
  *   solve:           x = P⁻¹ (−c) by LAPACK's dposv (scipy's, from its cython_lapack capsule), P and −c
- *                    being M's leading nv × nv block and its last column, then the box segments'
- *                    check of x.
+ *                    being M's leading nv × nv block and its last column, then the box and speed
+ *                    segments' check of x.
  *
  * A function besides: refine_box, the exact refinement of an iterative backend's answer to a QP whose only
  * constraints are a box (wbik/core/backends/refine.py has the method and its numpy form for every QP).
@@ -39,6 +43,7 @@ typedef struct {          /* a strided view of doubles (strides in elements) */
 
 typedef struct {
     const double *trans, *target;
+    const double *gain, *ff, *nff;   /* the task's gain (1), feedforward (6) and its row count (1: 0, 3 or 6) */
     int *cols;
     int ncols;
     View J, e;
@@ -58,6 +63,12 @@ typedef struct {
 } BoxSeg;
 
 typedef struct {
+    int *iv;
+    int n;
+    const double *step;   /* v_max·dt per joint, rewritten in place when dt changes */
+} SpeedSeg;
+
+typedef struct {
     PyObject_HEAD
     Py_buffer *bufs;
     int nbufs, capbufs;
@@ -69,6 +80,8 @@ typedef struct {
     int npostures;
     BoxSeg *boxes;
     int nboxes;
+    SpeedSeg *speeds;
+    int nspeeds;
     double *lb, *ub;      /* the builder's box (nv each) */
     double *Je, *w, *WJe, *M, *x;
     int m, n;             /* Je, WJe: m × n (C order, n = nv + 1); M: n × n */
@@ -88,11 +101,14 @@ static void kernel_free(Kernel *k) {
         PyMem_Free(k->boxes[i].iq);
         PyMem_Free(k->boxes[i].iv);
     }
+    for (int i = 0; i < k->nspeeds; i++) PyMem_Free(k->speeds[i].iv);
     PyMem_Free(k->frames);
     PyMem_Free(k->postures);
     PyMem_Free(k->boxes);
+    PyMem_Free(k->speeds);
     k->boxes = NULL;
-    k->nboxes = 0;
+    k->speeds = NULL;
+    k->nboxes = k->nspeeds = 0;
     PyMem_Free(k->A);
     PyMem_Free(k->nz);
     k->frames = NULL;
@@ -182,12 +198,12 @@ static int *int_list(PyObject *seq, int *n, int bound, const char *what) {
  *   postures: [(q indices, ref (n,), e view (n,)), ...]
  *   boxes:    [(q indices, v indices, q_min (n,), q_max (n,), mid (n,), half (n,)), ...] */
 static int Kernel_init(Kernel *k, PyObject *args, PyObject *kw) {
-    PyObject *Jw, *frames, *postures, *boxes, *Je, *w, *WJe, *M, *x, *lb, *ub;
+    PyObject *Jw, *frames, *postures, *boxes, *speeds, *Je, *w, *WJe, *M, *x, *lb, *ub;
     int nq;
     (void)kw;
     kernel_free(k);
-    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOi", &Jw, &frames, &postures, &boxes, &Je, &w, &WJe, &M, &x, &lb, &ub,
-                          &nq))
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOOi", &Jw, &frames, &postures, &boxes, &speeds, &Je, &w, &WJe, &M, &x, &lb,
+                          &ub, &nq))
         return -1;
     View vj;
     if (take(k, Jw, 2, 0, &vj, "Jw") < 0) return -1;
@@ -223,23 +239,29 @@ static int Kernel_init(Kernel *k, PyObject *args, PyObject *kw) {
     k->frames = PyMem_Calloc((size_t)(nf ? nf : 1), sizeof(FrameSeg));
     if (!k->frames) { Py_DECREF(ff); PyErr_NoMemory(); return -1; }
     for (Py_ssize_t i = 0; i < nf; i++) {
-        PyObject *t, *g, *cols, *J, *e;
+        PyObject *t, *g, *cols, *J, *e, *gain, *fwd, *nfwd;
         FrameSeg *s = &k->frames[i];
-        View vt, vg;
-        if (!PyArg_ParseTuple(PySequence_Fast_GET_ITEM(ff, i), "OOOOO", &t, &g, &cols, &J, &e) ||
+        View vt, vg, vgain, vff, vn;
+        if (!PyArg_ParseTuple(PySequence_Fast_GET_ITEM(ff, i), "OOOOOOOO", &t, &g, &cols, &J, &e, &gain, &fwd, &nfwd) ||
             take(k, t, 1, 0, &vt, "translation") < 0 || take(k, g, 1, 0, &vg, "target") < 0 ||
-            take(k, J, 2, 1, &s->J, "frame J") < 0 || take(k, e, 1, 1, &s->e, "frame e") < 0) {
+            take(k, J, 2, 1, &s->J, "frame J") < 0 || take(k, e, 1, 1, &s->e, "frame e") < 0 ||
+            take(k, gain, 1, 0, &vgain, "gain") < 0 || take(k, fwd, 1, 0, &vff, "feedforward") < 0 ||
+            take(k, nfwd, 1, 0, &vn, "feedforward rows") < 0) {
             Py_DECREF(ff);
             return -1;
         }
         k->nframes = (int)i + 1;
-        if (vt.n0 != 3 || vt.s0 != 1 || vg.n0 != 3 || vg.s0 != 1 || s->J.n0 != 6 || s->J.n1 != nv || s->e.n0 != 6) {
+        if (vt.n0 != 3 || vt.s0 != 1 || vg.n0 != 3 || vg.s0 != 1 || s->J.n0 != 6 || s->J.n1 != nv || s->e.n0 != 6 ||
+            vgain.n0 != 1 || vff.n0 != 6 || vff.s0 != 1 || vn.n0 != 1) {
             Py_DECREF(ff);
             PyErr_SetString(PyExc_ValueError, "kernel: a frame segment has the wrong shapes");
             return -1;
         }
         s->trans = vt.p;
         s->target = vg.p;
+        s->gain = vgain.p;
+        s->ff = vff.p;
+        s->nff = vn.p;
         s->cols = int_list(cols, &s->ncols, nv, "support column");
         if (!s->cols) { Py_DECREF(ff); return -1; }
     }
@@ -303,6 +325,31 @@ static int Kernel_init(Kernel *k, PyObject *args, PyObject *kw) {
         s->half = v[3].p;
     }
     Py_DECREF(bb);
+
+    PyObject *sp = PySequence_Fast(speeds, "kernel: speeds must be a sequence");
+    if (!sp) return -1;
+    Py_ssize_t ns = PySequence_Fast_GET_SIZE(sp);
+    k->speeds = PyMem_Calloc((size_t)(ns ? ns : 1), sizeof(SpeedSeg));
+    if (!k->speeds) { Py_DECREF(sp); PyErr_NoMemory(); return -1; }
+    for (Py_ssize_t i = 0; i < ns; i++) {
+        PyObject *iv, *step;
+        View v;
+        SpeedSeg *s = &k->speeds[i];
+        if (!PyArg_ParseTuple(PySequence_Fast_GET_ITEM(sp, i), "OO", &iv, &step)) {
+            Py_DECREF(sp);
+            return -1;
+        }
+        k->nspeeds = (int)i + 1;
+        s->iv = int_list(iv, &s->n, nv, "speed v");
+        if (!s->iv || take(k, step, 1, 0, &v, "speed step") < 0) { Py_DECREF(sp); return -1; }
+        if (v.n0 != s->n || v.s0 != 1) {
+            Py_DECREF(sp);
+            PyErr_SetString(PyExc_ValueError, "kernel: a speed segment has the wrong shapes");
+            return -1;
+        }
+        s->step = v.p;
+    }
+    Py_DECREF(sp);
     k->ready = 1;
     return 0;
 }
@@ -357,6 +404,14 @@ static PyObject *Kernel_bounds(Kernel *k, PyObject *q) {
             k->ub[v] = np_min(k->ub[v], np_max(s->qmax[i] - qj, 0.0));
         }
     }
+    for (int g = 0; g < k->nspeeds; g++) {
+        const SpeedSeg *s = &k->speeds[g];
+        for (int i = 0; i < s->n; i++) {
+            const int v = s->iv[i];
+            k->lb[v] = np_max(k->lb[v], -s->step[i]);
+            k->ub[v] = np_min(k->ub[v], s->step[i]);
+        }
+    }
     PyBuffer_Release(&b);
     Py_RETURN_NONE;
 }
@@ -402,6 +457,25 @@ static int rows(Kernel *k, PyObject *q) {
     return 0;
 }
 
+/* shape(): e ← gain·e, then e[0:n] += feedforward[0:n], for every frame segment (as FrameRows.shape). */
+static int shape(Kernel *k) {
+    for (int f = 0; f < k->nframes; f++) {
+        const FrameSeg *s = &k->frames[f];
+        const double g = s->gain[0], nd = s->nff[0];
+        if (!(nd == 0.0 || nd == 3.0 || nd == 6.0)) {
+            PyErr_SetString(PyExc_ValueError, "kernel: a feedforward has 0, 3 or 6 rows");
+            return -1;
+        }
+        const int n = (int)nd;
+        double *e = s->e.p;
+        const Py_ssize_t es = s->e.s0;
+        if (g != 1.0)
+            for (int i = 0; i < 6; i++) e[i * es] *= g;
+        for (int i = 0; i < n; i++) e[i * es] += s->ff[i];
+    }
+    return 0;
+}
+
 static void product(Kernel *k) {
     const int m = k->m, n = k->n;
     double *M = k->M;
@@ -432,6 +506,12 @@ static PyObject *Kernel_rows(Kernel *k, PyObject *q) {
     Py_RETURN_NONE;
 }
 
+static PyObject *Kernel_shape(Kernel *k, PyObject *unused) {
+    (void)unused;
+    if (!ready(k) || shape(k) < 0) return NULL;
+    Py_RETURN_NONE;
+}
+
 static PyObject *Kernel_product(Kernel *k, PyObject *unused) {
     (void)unused;
     if (!ready(k)) return NULL;
@@ -445,8 +525,9 @@ static PyObject *Kernel_fill(Kernel *k, PyObject *q) {
     Py_RETURN_NONE;
 }
 
-/* solve(q): x = P⁻¹(−c), then the box segments' check of q ⊕ x. Returns dposv's info (> 0: P is
- * not positive definite), −1 when a box segment does not admit x, 0 when x is solved and admitted. */
+/* solve(q): x = P⁻¹(−c), then the box segments' check of q ⊕ x and the speed segments' of x. Returns
+ * dposv's info (> 0: P is not positive definite), −1 when a segment does not admit x, 0 when x is solved
+ * and admitted. */
 static PyObject *Kernel_solve(Kernel *k, PyObject *q) {
     if (!ready(k)) return NULL;
     Py_buffer b;
@@ -467,6 +548,13 @@ static PyObject *Kernel_solve(Kernel *k, PyObject *q) {
             double d = (qp[s->iq[i] * qs] + k->x[s->iv[i]]) - s->mid[i];
             d = (d < 0.0 ? -d : d) - s->half[i];
             if (!(d <= 0.0)) { info = -1; break; }   /* a NaN is not admitted either */
+        }
+    }
+    for (int g = 0; info == 0 && g < k->nspeeds; g++) {
+        const SpeedSeg *s = &k->speeds[g];
+        for (int i = 0; i < s->n; i++) {
+            const double d = k->x[s->iv[i]];
+            if (!((d < 0.0 ? -d : d) <= s->step[i])) { info = -1; break; }
         }
     }
     PyBuffer_Release(&b);
@@ -604,10 +692,12 @@ static PyMethodDef module_methods[] = {
 
 static PyMethodDef Kernel_methods[] = {
     {"rows", (PyCFunction)Kernel_rows, METH_O, "rows(q): the frame and posture segments' rows at q."},
+    {"shape", (PyCFunction)Kernel_shape, METH_NOARGS, "shape(): the frame segments' gains and feedforward applied."},
     {"product", (PyCFunction)Kernel_product, METH_NOARGS, "product(): WJe = Je ∘ w and M = WJeᵀ WJe."},
     {"fill", (PyCFunction)Kernel_fill, METH_O, "fill(q): rows(q), then product()."},
-    {"bounds", (PyCFunction)Kernel_bounds, METH_O, "bounds(q): lb, ub from the box segments at q."},
-    {"solve", (PyCFunction)Kernel_solve, METH_O, "solve(q) -> 0 (admitted), -1 (a box refuses) or dposv's info."},
+    {"bounds", (PyCFunction)Kernel_bounds, METH_O, "bounds(q): lb, ub from the box and speed segments at q."},
+    {"solve", (PyCFunction)Kernel_solve, METH_O,
+     "solve(q) -> 0 (admitted), -1 (a box or speed segment refuses) or dposv's info."},
     {NULL, NULL, 0, NULL},
 };
 

@@ -21,6 +21,7 @@ class JointVelocityLimit(Limit):
         self.robot = robot
         self.scale = float(scale)
         self._dt = self._step_scale = math.nan  # what _step was computed for
+        self._step = np.empty(robot.n_joints)  # rewritten in place: the compiled kernel holds it
         self.dt = dt
 
     @property
@@ -34,7 +35,8 @@ class JointVelocityLimit(Limit):
         if not (value > 0 and np.isfinite(value)):
             raise ValueError(f"dt must be positive and finite, got {value!r}")
         self._dt = float(value)
-        self._step = self.robot.v_max * self._dt * self.scale
+        np.multiply(self.robot.v_max, self._dt, out=self._step)  # v_max·dt·scale, in this order
+        np.multiply(self._step, self.scale, out=self._step)
         self._step_scale = self.scale
 
     def bounds(self, config: Configuration) -> tuple[np.ndarray, np.ndarray]:
@@ -49,6 +51,11 @@ class JointVelocityLimit(Limit):
         v = self.robot.v_sel
         lb[v] = np.maximum(lb[v], -self._step)
         ub[v] = np.minimum(ub[v], self._step)
+
+    def native_speed(self) -> tuple[list[int], np.ndarray]:
+        """This limit for the compiled kernel: the joints' v indices and v_max·dt (it computes
+        :meth:`fill_bounds` and :meth:`admits` as they are written here)."""
+        return [int(i) for i in self.robot.idx_v], self._step
 
     def admits(self, config: Configuration, dq: np.ndarray) -> bool:
         return bool((np.abs(dq[self.robot.v_sel]) <= self._step).all())

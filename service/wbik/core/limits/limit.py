@@ -47,6 +47,11 @@ class Limit:
         Python fills its bounds and checks its steps (the default)."""
         return None
 
+    def native_speed(self) -> tuple[list[int], np.ndarray] | None:
+        """This limit as a speed segment of the compiled kernel, −s ≤ Δq_v ≤ s: the v indices and s,
+        an array the limit rewrites in place (see :mod:`wbik.core.kernel`); None by default."""
+        return None
+
     def admits(self, config: Configuration, dq: np.ndarray) -> bool:
         """Whether the step ``dq`` satisfies this limit."""
         lb, ub = self.bounds(config)

@@ -5,6 +5,10 @@ LOCAL_WORLD_ALIGNED Jacobian: all of them are copied from pinocchio's data in on
 all translation errors p_target − p(q) come from one subtraction, and each oriented task adds
 log₃(R_target R(q)ᵀ). A position task leaves its angular rows at zero error and zero weight, so
 they add nothing to the cost.
+
+The tasks' targets, gains and feedforward live in the filler's arrays (``T``, ``G``, ``FF``,
+``NFF``), written in place by the tasks' setters: the compiled kernel reads them there at every
+fill, and a walking tick's shaping is one loop in C instead of ten numpy calls.
 """
 
 from __future__ import annotations
@@ -14,11 +18,12 @@ from typing import TYPE_CHECKING, TypeGuard
 
 import numpy as np
 import pinocchio as pin
+from numpy.typing import ArrayLike
 
 from ..configuration import Configuration
 from ..kernel import FrameSegment, PostureSegment, support_columns
 from ..robot import Robot
-from .task import RowFiller, Task
+from .task import RowFiller, Task, checked_gain
 
 if TYPE_CHECKING:
     from .frame_pose import FramePoseTask
@@ -33,6 +38,7 @@ class FrameRows(RowFiller["FrameTask"]):
     one counter at each fill and takes its tasks back when some filler has moved any."""
 
     generation = 0  # bumped whenever a filler binds tasks' target storage
+    shaped_by_kernel = True
 
     def __init__(self, tasks: Sequence[FrameTask], robot: Robot) -> None:
         super().__init__(tasks, robot)
@@ -43,6 +49,9 @@ class FrameRows(RowFiller["FrameTask"]):
         self.fids = [robot.frame_id(t.frame) for t in self.tasks]
         self.oriented = [i for i, t in enumerate(self.tasks) if t.oriented]
         self.T = np.zeros((k, 3))
+        self.G = np.ones(k)            # each task's gain
+        self.FF = np.zeros((k, 6))     # each task's feedforward, in its first NFF rows
+        self.NFF = np.zeros(k)         # 0 (none), 3 or 6 (a float: the kernel reads doubles)
         self._bind_targets()
         self._data: pin.Data | None = None
         self._rot = np.zeros((3, 3))
@@ -50,6 +59,7 @@ class FrameRows(RowFiller["FrameTask"]):
     def _bind_targets(self) -> None:
         for i, t in enumerate(self.tasks):
             t.store_translation_in(self.T[i])
+            t.store_shaping_in(self.G[i:i + 1], self.FF[i], self.NFF[i:i + 1])
         FrameRows.generation += 1
         self._generation = FrameRows.generation
 
@@ -84,7 +94,7 @@ class FrameRows(RowFiller["FrameTask"]):
         what is left for Python to fill (the orientation errors) is returned."""
         for i, f in enumerate(self.fids):
             frames.append((data.oMf[f].translation, self.T[i], support_columns(self.model, f),
-                           J[6 * i:6 * i + 6], e[6 * i:6 * i + 6]))
+                           J[6 * i:6 * i + 6], e[6 * i:6 * i + 6], self.G[i:i + 1], self.FF[i], self.NFF[i:i + 1]))
         return self._rotations
 
     def residuals(self, e: np.ndarray) -> np.ndarray:
@@ -117,10 +127,68 @@ class FrameTask(Task):
     row_filler = FrameRows
     oriented = False
     frame: str
+    dim: int
+    # a filler's (gain, feedforward rows count, the feedforward's first 3 and 6 entries), when bound
+    _shaping: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
+    _feedforward: np.ndarray | None = None
 
     def store_translation_in(self, storage: np.ndarray) -> None:
         """Keep the target translation in ``storage`` (a row of a filler's array) from now on."""
         raise NotImplementedError
+
+    def store_shaping_in(self, gain: np.ndarray, feedforward: np.ndarray, rows: np.ndarray) -> None:
+        """Keep the gain (``gain[0]``) and the feedforward (the first ``rows[0]`` entries of
+        ``feedforward``, 6 of them) in a filler's arrays from now on."""
+        ff = self._feedforward
+        self._shaping = (gain, rows, feedforward[:3], feedforward)
+        gain[0] = self._gain
+        feedforward[:] = 0.0
+        self._feedforward = None
+        self.feedforward = ff
+
+    @property
+    def gain(self) -> float:
+        return self._gain
+
+    @gain.setter
+    def gain(self, value: float) -> None:
+        self._gain = checked_gain(value)
+        if self._shaping is not None:
+            self._shaping[0][0] = self._gain
+
+    @property
+    def feedforward(self) -> np.ndarray | None:
+        """The change the target makes over the step (``dim`` entries, or 3 for the translation
+        alone), or None. Assigning copies it (into the filler's array once the task is laid out);
+        writing into the returned array changes it in place."""
+        return self._feedforward
+
+    @feedforward.setter
+    def feedforward(self, value: ArrayLike | None) -> None:
+        s = self._shaping
+        if value is None:
+            self._feedforward = None
+            if s is not None:
+                s[1][0] = 0.0
+            return
+        try:
+            n = len(value)  # type: ignore[arg-type]
+        except TypeError:
+            n = -1  # a scalar
+        if n != 3 and n != self.dim:
+            got = "a scalar" if n < 0 else f"{n} entries"
+            sizes = "3" if self.dim == 3 else f"3 or {self.dim}"
+            raise ValueError(f"feedforward of {self.name!r} must have {sizes} entries, got {got}")
+        if s is None:
+            v = np.array(value, dtype=float)
+            if v.shape != (n,):
+                raise ValueError(f"feedforward of {self.name!r} must be a vector, got shape {v.shape}")
+            self._feedforward = v
+            return
+        view = s[2] if n == 3 else s[3]
+        view[:] = value  # numpy refuses what does not fit
+        self._feedforward = view
+        s[1][0] = n
 
 
 def _oriented(task: FrameTask) -> TypeGuard[FramePoseTask]:

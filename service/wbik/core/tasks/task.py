@@ -43,6 +43,10 @@ class RowFiller(Generic[TaskT]):
     The default fills one task at a time from its :meth:`Task.jacobian` and :meth:`Task.error`.
     """
 
+    #: The compiled kernel applies the gains and feedforward of the segments this filler hands it
+    #: (:meth:`native_segments`), so the builder does not call :meth:`shape` on its block.
+    shaped_by_kernel = False
+
     def __init__(self, tasks: Sequence[TaskT], robot: Robot) -> None:
         self.tasks = list(tasks)
         self.robot = robot
@@ -91,6 +95,14 @@ class RowFiller(Generic[TaskT]):
                     rows += ff
 
 
+def checked_gain(value: float) -> float:
+    """A task's gain as a float in (0, 1], or ValueError."""
+    g = float(value)
+    if not 0.0 < g <= 1.0:
+        raise ValueError(f"task gain must be in (0, 1], got {value!r}")
+    return g
+
+
 class Task:
     """A kinematic objective linearised at a configuration (see the module docstring).
 
@@ -131,10 +143,7 @@ class Task:
 
     @gain.setter
     def gain(self, value: float) -> None:
-        g = float(value)
-        if not 0.0 < g <= 1.0:
-            raise ValueError(f"task gain must be in (0, 1], got {value!r}")
-        self._gain = g
+        self._gain = checked_gain(value)
 
     # -- the linearisation --------------------------------------------------------------------------
     dim: int | None = None  # rows; None: found from the error at the standing pose when laid out
