@@ -16,7 +16,7 @@ from wbik.core import IKSolver, load_robot
 from wbik.core.problem import FrameTarget, IKProblem
 from wbik.core.walking import BaseCommand, WalkingController
 from wbik.server import codec
-from wbik.server.stream_messages import LoopCounters, TickMessages
+from wbik.server.stream_messages import LoopCounters, TickMessages, Timing
 from wbik.v1 import solve_pb2, stream_pb2
 
 FILLS = 60_000
@@ -58,7 +58,7 @@ def test_the_tick_messages_keep_their_memory():
     robot = load_robot("go1")
     s = WalkingController(robot).tick(0.002, BaseCommand(0.3, 0.0, 0.0))
     enc = TickMessages(list(robot.joint_names), list(robot.feet), "flat")
-    t = stream_pb2.TickTiming(period=0.002, dt=0.002, compute=1e-4)
+    t = Timing(period=0.002, dt=0.002, compute=1e-4, lateness=0.0, missed=0, missed_total=0, ticks_total=0)
     dq = np.zeros(robot.n_joints)
     last: list[bytes] = []
 

@@ -15,7 +15,7 @@ from walk_truth import SensorNoise, measurements, walk_truth
 from wbik.core import load_robot
 from wbik.core.walking import BaseCommand, WalkingController
 from wbik.core.walking.controller import WalkingState
-from wbik.server.stream_messages import LoopCounters, TickMessages
+from wbik.server.stream_messages import LoopCounters, TickMessages, Timing
 from wbik.v1 import stream_pb2
 
 
@@ -34,7 +34,7 @@ def ref_joints(names, tick: int, s: WalkingState, dq: np.ndarray, dt: float, sta
     return m.SerializeToString()
 
 
-def ref_state(feet, terrain, tick, s: WalkingState, pending, seq, timed_out, c: LoopCounters, t: stream_pb2.TickTiming,
+def ref_state(feet, terrain, tick, s: WalkingState, pending, seq, timed_out, c: LoopCounters, t: Timing,
               stamp: int) -> bytes:
     m = stream_pb2.RobotState(tick=tick, time=s.time, gait=s.gait, pending_gait=pending, stride_phase=s.stride_phase,
                               command_sequence=seq, command_timed_out=timed_out, ik_bounded=s.step.bounded,
@@ -94,7 +94,7 @@ counters = st.builds(LoopCounters, st.integers(0, 2**40), st.sampled_from(["", "
                      st.integers(0, 9), st.sampled_from(["", "FloatingPointError: x"]), st.integers(0, 10**6),
                      st.integers(0, 99), st.integers(0, 99), st.sampled_from(["", "stale"]),
                      st.one_of(st.none(), st.floats(0.0, 1.0)))
-timing = st.builds(stream_pb2.TickTiming, period=st.sampled_from([0.002, 0.001]), dt=st.floats(1e-4, 0.01),
+timing = st.builds(Timing, period=st.sampled_from([0.002, 0.001]), dt=st.floats(1e-4, 0.01),
                    compute=st.floats(0, 1e-3), lateness=st.floats(-1e-3, 5e-3), missed=st.integers(0, 3),
                    missed_total=st.integers(0, 10**6), ticks_total=st.integers(0, 10**6))
 tick = st.tuples(st.integers(0, 10**4), st.integers(0, 2**40), st.sampled_from(["", "walk", "stand"]),
@@ -123,7 +123,8 @@ def test_a_closed_loop_tick_then_an_open_one_leaves_no_estimate(states):
     enc = TickMessages(list(robot.joint_names), list(robot.feet), "flat")
     closed = next(s for s in states if s.estimate is not None and s.feedforward_status)
     opened = next(s for s in states if s.estimate is None)
-    c, t = LoopCounters(), stream_pb2.TickTiming(period=0.002, dt=0.002, compute=1e-4, ticks_total=1)
+    c, t = LoopCounters(), Timing(period=0.002, dt=0.002, compute=1e-4, lateness=0.0, missed=0, missed_total=0,
+                                  ticks_total=1)
     enc.state(1, closed, "", 0, False, c, t, 5)
     enc.joints(1, closed, closed.motor.dq, 0.002, 5)
     m = stream_pb2.RobotState.FromString(enc.state(2, opened, "", 0, False, c, t, 6))

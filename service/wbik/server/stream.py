@@ -79,7 +79,7 @@ from .codec import stamp_ns
 from .cpu_latency import CpuLatency
 from .mcaplog import McapLog
 from .measurement_codec import MeasurementDecoder, MeasurementError
-from .stream_messages import LoopCounters, TickMessages
+from .stream_messages import LoopCounters, TickMessages, Timing
 from .undeclare import undeclare
 
 log = logging.getLogger("wbik.stream")
@@ -286,6 +286,7 @@ class StreamService:
             Input(self.key_cmd_feet, stream_pb2.FeetCommand, self._accept_feet),
             Input(self.key_measured, measurement_pb2.RobotMeasurement, self._accept_measured, command=False),
         ]
+        self._measurements = next(i for i in self._inputs if not i.command)
         self._subs = [session.declare_subscriber(i.key, self._receiver(i)) for i in self._inputs]
         self._session = session
         self._messages = TickMessages(list(robot.joint_names), list(robot.feet), self.options.terrain)
@@ -577,12 +578,11 @@ class StreamService:
         with self._lock:
             meas = self._measured
             c = LoopCounters(self.rejected, self.last_error, self.tick_faults, self.last_fault,
-                             next(i.received for i in self._inputs if not i.command) - self.measurement_rejected,
+                             self._measurements.received - self.measurement_rejected,
                              self.measurement_rejected, self.measurement_stale, self.measurement_error)
         if meas is not None:
             c.measurement_age = max(0.0, time.monotonic() - meas[0])
-        timing = stream_pb2.TickTiming(period=t.period, dt=t.dt, compute=t.compute, lateness=t.lateness,
-                                       missed=t.missed, missed_total=self.missed, ticks_total=self.ticks)
+        timing = Timing(t.period, t.dt, t.compute, t.lateness, t.missed, self.missed, self.ticks)
         return self._messages.state(self.ticks, t.state, sch.pending.name if sch.pending else "", t.seq, t.timed_out,
                                     c, timing, stamp)
 

@@ -14,6 +14,7 @@ Not for two threads at once: the stream's loop thread holds it.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -36,6 +37,19 @@ class LoopCounters:
     measurements_stale: int = 0
     measurement_error: str = ""
     measurement_age: float | None = None  # seconds since the measurement in use arrived; None: none in use
+
+
+class Timing(NamedTuple):
+    """A tick's timing, the fields of ``stream_pb2.TickTiming`` (written into the kept message: building
+    a TickTiming and copying it cost three times as much)."""
+
+    period: float
+    dt: float
+    compute: float
+    lateness: float
+    missed: int
+    missed_total: int
+    ticks_total: int
 
 
 def _vec(v, a) -> None:
@@ -77,7 +91,7 @@ class TickMessages(Refilled):
         return m.SerializeToString()
 
     def state(self, tick: int, s: WalkingState, pending_gait: str, seq: int, timed_out: bool, c: LoopCounters,
-              t: stream_pb2.TickTiming, stamp: int) -> bytes:
+              t: Timing, stamp: int) -> bytes:
         """``t``: the tick's timing as the message carries it (a negative lateness is sent as 0)."""
         self._fill()
         m, est = self._state, s.estimate
@@ -118,7 +132,7 @@ class TickMessages(Refilled):
         position.x, position.y, position.z = s.base_position.tolist()
         orientation.x, orientation.y, orientation.z, orientation.w = s.base_quat_xyzw.tolist()
         velocity.x, velocity.y, velocity.z = s.base_velocity.tolist()
-        tm.CopyFrom(t)
-        if t.lateness < 0.0:
-            tm.lateness = 0.0
+        tm.period, tm.dt, tm.compute, tm.missed, tm.missed_total, tm.ticks_total = \
+            t.period, t.dt, t.compute, t.missed, t.missed_total, t.ticks_total
+        tm.lateness = 0.0 if t.lateness < 0.0 else t.lateness
         return m.SerializeToString()
