@@ -240,6 +240,24 @@ def test_a_task_laid_out_again_keeps_its_gain_and_feedforward():
     np.testing.assert_array_equal(first.Je, fresh.Je)
 
 
+def test_a_filler_taking_its_tasks_back_keeps_their_feedforward():
+    """When another builder lays out frame tasks, every filler binds its own tasks again at its next
+    fill, into the rows they already hold: their feedforward stays (it was once zeroed there)."""
+    robot = load_robot("go1")
+    foot = FramePositionTask(robot.feet[0], np.zeros(3))
+    b = QPBuilder(robot, [foot], [JointPositionLimit(robot)])
+    b.shaping(True)
+    c = Configuration(robot, robot.q_stand)
+    b.fill(c)
+    foot.feedforward = [0.01, -0.02, 0.005]
+    b.fill(c)
+    before = b.Je.copy()
+    QPBuilder(robot, [FramePositionTask(robot.feet[1], np.zeros(3))], [JointPositionLimit(robot)]).fill(c)
+    b.fill(c)
+    assert foot.feedforward.tolist() == [0.01, -0.02, 0.005]
+    np.testing.assert_array_equal(b.Je, before)
+
+
 @pytest.mark.parametrize("bad", [[0.1, 0.2], np.zeros(5), np.zeros((3, 2)), 0.5])
 def test_a_feedforward_of_the_wrong_size_is_refused(bad):
     robot = load_robot("go1")

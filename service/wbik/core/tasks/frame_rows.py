@@ -139,7 +139,7 @@ class FrameTask(Task):
     def store_shaping_in(self, gain: np.ndarray, feedforward: np.ndarray, rows: np.ndarray) -> None:
         """Keep the gain (``gain[0]``) and the feedforward (the first ``rows[0]`` entries of
         ``feedforward``, 6 of them) in a filler's arrays from now on."""
-        ff = self._feedforward
+        ff = None if self._feedforward is None else self._feedforward.copy()  # it may be a view of these arrays
         self._shaping = (gain, rows, feedforward[:3], feedforward)
         gain[0] = self._gain
         feedforward[:] = 0.0
