@@ -21,6 +21,7 @@ from wbik.core.limits import JointPositionLimit, JointVelocityLimit
 from wbik.core.qp import QP, QPError
 from wbik.core.robot import robot_names
 from wbik.core.tasks import BasePoseTask, ComTask, FramePoseTask, FramePositionTask, PostureTask
+from wbik.core.tasks.frame_rows import FrameTargets
 
 
 def test_the_kernel_is_built():
@@ -256,6 +257,62 @@ def test_a_filler_taking_its_tasks_back_keeps_their_feedforward():
     b.fill(c)
     assert foot.feedforward.tolist() == [0.01, -0.02, 0.005]
     np.testing.assert_array_equal(b.Je, before)
+
+
+def test_frame_targets_write_what_the_tasks_setters_write():
+    """The walking tick's bulk write of the feet (targets, feedforward, gain) gives the tasks and
+    the rows that each task's setters give: before the tasks are laid out, laid out in consecutive
+    rows, and after another builder took some of them apart (its setters then)."""
+    robot = load_robot("go1")
+    rng = np.random.default_rng(17)
+
+    def feet_tasks():
+        return [FramePositionTask(f, np.zeros(3)) for f in robot.feet]
+
+    bulk, each = feet_tasks(), feet_tasks()
+    writer = FrameTargets(bulk)
+    posture = [PostureTask(robot, robot.q_stand, 1e-3) for _ in range(2)]
+    builders = [QPBuilder(robot, [*feet, p], [JointPositionLimit(robot)]) for feet, p in zip((bulk, each), posture)]
+    c = Configuration(robot, robot.q_stand)
+
+    def write(targets, ff, gain):
+        writer.set(targets, ff, gain)
+        for i, t in enumerate(each):
+            t.target, t.feedforward, t.gain = targets[i], None if ff is None else ff[i], gain
+        for a, b in zip(bulk, each):
+            assert a.gain == b.gain
+            np.testing.assert_array_equal(a.target, b.target)
+            assert (a.feedforward is None) == (b.feedforward is None)
+            if a.feedforward is not None:
+                np.testing.assert_array_equal(a.feedforward, b.feedforward)
+
+    def same_rows(first, second):
+        for b in (first, second):
+            b.shaping(True)
+            b.fill(c)
+        np.testing.assert_array_equal(first.Je, second.Je)
+
+    write(rng.normal(0, 0.2, (4, 3)), rng.normal(0, 0.01, (4, 3)), 0.5)  # not laid out: the setters
+    for k in range(4):
+        write(rng.normal(0, 0.2, (4, 3)), None if k == 2 else rng.normal(0, 0.01, (4, 3)), [1.0, 0.25][k % 2])
+        same_rows(*builders)
+    assert writer._block is not None  # the bulk write was used
+    apart = QPBuilder(robot, [bulk[0], posture[0], bulk[2]], [JointPositionLimit(robot)])
+    apart.shaping(True)
+    apart.fill(c)  # feet 0 and 2 now in another filler: no longer one block
+    write(rng.normal(0, 0.2, (4, 3)), rng.normal(0, 0.01, (4, 3)), 0.75)
+    assert writer._block is None
+    same_rows(*builders)  # the first builder took its tasks back
+    write(rng.normal(0, 0.2, (4, 3)), rng.normal(0, 0.01, (4, 3)), 0.4)
+    assert writer._block is not None
+    same_rows(*builders)
+    for bad in (np.zeros((3, 3)), np.zeros(12)):
+        with pytest.raises(ValueError, match="4 × 3"):
+            writer.set(bad, None, 1.0)
+        with pytest.raises(ValueError, match="4 × 3"):
+            writer.set(np.zeros((4, 3)), bad, 1.0)
+    with pytest.raises(ValueError, match="gain"):
+        writer.set(np.zeros((4, 3)), None, -1.0)
 
 
 @pytest.mark.parametrize("bad", [[0.1, 0.2], np.zeros(5), np.zeros((3, 2)), 0.5])

@@ -27,6 +27,7 @@ from .task import RowFiller, Task, checked_gain
 
 if TYPE_CHECKING:
     from .frame_pose import FramePoseTask
+    from .frame_position import FramePositionTask
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
@@ -60,6 +61,7 @@ class FrameRows(RowFiller["FrameTask"]):
         for i, t in enumerate(self.tasks):
             t.store_translation_in(self.T[i])
             t.store_shaping_in(self.G[i:i + 1], self.FF[i], self.NFF[i:i + 1])
+            t.laid_out = (self, i)
         FrameRows.generation += 1
         self._generation = FrameRows.generation
 
@@ -131,6 +133,8 @@ class FrameTask(Task):
     # a filler's (gain, feedforward rows count, the feedforward's first 3 and 6 entries), when bound
     _shaping: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
     _feedforward: np.ndarray | None = None
+    #: the filler holding this task's target, gain and feedforward, and the task's row in its arrays
+    laid_out: tuple[FrameRows, int] | None = None
 
     def store_translation_in(self, storage: np.ndarray) -> None:
         """Keep the target translation in ``storage`` (a row of a filler's array) from now on."""
@@ -193,3 +197,63 @@ class FrameTask(Task):
 
 def _oriented(task: FrameTask) -> TypeGuard[FramePoseTask]:
     return task.oriented
+
+
+class FrameTargets:
+    """The targets, feedforward and gain of several frame position tasks, written at once.
+
+    A walking tick moves every foot's target and feedforward and sets their gain: through each
+    task's setters that is a dozen numpy calls (~30 µs a tick on the bench's VM), through the rows
+    the tasks hold in one filler's arrays three. While the tasks are not in consecutive rows of
+    one filler (not laid out yet, or laid out among other tasks), their setters are used.
+    """
+
+    def __init__(self, tasks: Sequence[FramePositionTask]):
+        self.tasks = list(tasks)
+        self._generation = -1
+        self._block: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[np.ndarray]] | None = None
+
+    def _find_rows(self) -> None:
+        self._generation = FrameRows.generation
+        self._block = None
+        where: list[tuple[FrameRows, int]] = []
+        for task in self.tasks:
+            if task.laid_out is None:
+                return
+            where.append(task.laid_out)
+        if not where:
+            return
+        filler, first = where[0]
+        rows = range(first, first + len(where))
+        if any(f is not filler for f, _ in where) or [i for _, i in where] != list(rows):
+            return
+        block = slice(rows.start, rows.stop)
+        self._block = (filler.T[block], filler.FF[block, :3], filler.NFF[block], filler.G[block],
+                       [filler.FF[i, :3] for i in rows])
+
+    def set(self, targets: np.ndarray, feedforward: np.ndarray | None, gain: float) -> None:
+        """Row i of ``targets`` (k × 3) and of ``feedforward`` (k × 3, or None) to task i; ``gain`` to all."""
+        if self._generation != FrameRows.generation:
+            self._find_rows()
+        block = self._block
+        if block is None:
+            for i, task in enumerate(self.tasks):
+                task.target = targets[i]
+                task.feedforward = None if feedforward is None else feedforward[i]
+                task.gain = gain
+            return
+        T, FF, NFF, G, views = block
+        g = checked_gain(gain)
+        if np.shape(targets) != T.shape or (feedforward is not None and np.shape(feedforward) != T.shape):
+            raise ValueError(f"targets and feedforward must be {T.shape[0]} × 3 arrays")
+        T[:] = targets
+        G[:] = g
+        if feedforward is None:
+            NFF[:] = 0.0
+            for task in self.tasks:
+                task._gain, task._feedforward = g, None
+        else:
+            FF[:] = feedforward
+            NFF[:] = 3.0
+            for task, view in zip(self.tasks, views):
+                task._gain, task._feedforward = g, view

@@ -31,7 +31,7 @@ from ..problem import IKOptions
 from ..robot import Robot
 from ..solver import IKSolver
 from ..tasks import BasePoseTask, ComTask, FramePoseTask, FramePositionTask, PostureTask, Task
-from ..tasks.frame_rows import FrameTask
+from ..tasks.frame_rows import FrameTargets, FrameTask
 
 
 @dataclass
@@ -80,6 +80,7 @@ class TrackingIK:
         else:
             self.points = [FramePositionTask(f, np.zeros(3), o.stance_weight) for f in robot.feet]
         self.feet: list[FrameTask] = [*self.soles, *self.points]  # one task per foot, robot.feet order
+        self._point_targets = FrameTargets(self.points)  # the point feet's rows, written at once
         self._stance = [True] * len(self.feet)
         w_base = np.array([o.base_position_weight] * 3 + [o.base_orientation_weight] * 3)
         self.base = BasePoseTask(robot.base_frame, pin.SE3.Identity(), w_base)
@@ -103,10 +104,9 @@ class TrackingIK:
         for i, sole in enumerate(self.soles):
             sole.target = pin.SE3(self.sole_rotations[i], np.asarray(feet[i], dtype=float))
             sole.feedforward = None if feedforward is None else np.concatenate([feedforward[i], np.zeros(3)])
-        for i, point in enumerate(self.points):
-            point.target = feet[i]
-            point.feedforward = None if feedforward is None else feedforward[i]
-        for task in self.feet:
+        if self.points:
+            self._point_targets.set(feet, feedforward, gain)
+        for task in self.soles:
             task.gain = gain
         if self.com is not None:
             self.com.target = np.asarray(feet, dtype=float)[:, :2].mean(axis=0)
