@@ -137,7 +137,9 @@ def _serving_rows(sec: str, duration: float, serve_args: tuple[str, ...] = ()) -
     budget = b["p50"] + s["p50"] + OVERHEAD_TARGET_US
     rows += latency_rows(sec, "solve round trip, plain client, meanwhile", res["rt_us"], keys=("p50", "p99", "max"),
                          anchors={"p50": {"name": f"bare p50 + solve p50 + {OVERHEAD_TARGET_US:.0f} "
-                                                  "us (probed meanwhile)", "value": budget}},
+                                                  "us (probed meanwhile)", "value": budget},
+                                  # the transport's own tail in the same minutes (20 Hz, fewer samples)
+                                  "p99": {"name": "bare get p99, probed meanwhile", "value": b["p99"]}},
                          targets={"p50": (f"≤ {budget:.0f} us", r["p50"] <= budget),
                                   "p99": (f"≤ {RT_P99_TARGET_US:.0f} us", r["p99"] <= RT_P99_TARGET_US)})
     rows += latency_rows(sec, "bare zenoh get meanwhile (probe, 20 Hz)",
