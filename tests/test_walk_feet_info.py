@@ -47,7 +47,10 @@ def served(tmp_path):
 
 
 def decoded(log, topic: str, schema: str) -> list:
+    """The messages on ``topic`` the live log holds so far (none until a chunk with its schema is flushed)."""
     contents = read_log(log)
+    if schema not in contents.schemas:
+        return []
     cls = decoder_for(schema, contents.schemas[schema])
     return [cls.FromString(m.data) for m in contents.messages if m.topic == topic]
 
