@@ -1,5 +1,9 @@
 """``wbik demo``: a service with its embedded router, a scripted Go1 session, a short walk, a summary.
 
+The service is the one ``wbik serve`` starts — a supervisor with its log writer, solve worker
+(the router) and stream worker, each a process — so the demo's latencies are what a client of
+``wbik serve`` sees.
+
 The session: 3 × ``steps`` solve requests at ``rate`` Hz (body sway, crouch, one foot lifted), then
 ``walk_s`` seconds of the walking stream (trot forward, then stop), so the log holds every channel
 the other commands read (``wbik log info``, ``wbik plot``, ``wbik replay``).
@@ -9,13 +13,14 @@ from __future__ import annotations
 
 import math
 import socket
+import threading
 import time
 
 import numpy as np
 
 from wbik.core import Configuration, load_robot
 from wbik.core.walking import BaseCommand, Segment
-from wbik.server.app import AppOptions, ServiceApp
+from wbik.server.app import AppOptions
 from wbik.server.stream import StreamOptions
 from wbik.server.zenoh_config import ZenohOptions
 from wbik.v1 import solve_pb2
@@ -73,8 +78,18 @@ def run_demo(robot: str = "go1", log_dir: str = "logs", steps: int = 40,
     streams = walk_s > 0 and model.floating      # a fixed-base arm has nothing to walk
     walks = streams and len(model.feet) == 4     # the gaits are for four feet; bipeds stand and balance
     print(f"wbik demo: starting the service for {robot} with an embedded Zenoh router on {endpoint}")
-    app = ServiceApp(AppOptions(robot=robot, zenoh=ZenohOptions(mode="router", listen=[endpoint]), log_dir=log_dir,
+    from wbik.server.supervisor import ServiceFailed, Supervisor
+
+    sup = Supervisor(AppOptions(robot=robot, zenoh=ZenohOptions(mode="router", listen=[endpoint]), log_dir=log_dir,
                                 stream=StreamOptions() if streams else None))
+    try:
+        sup.start()
+    except ServiceFailed as exc:
+        print(f"wbik demo: the service did not start: {exc}")
+        return 1
+    stop = threading.Event()
+    watch = threading.Thread(target=sup.run, args=(stop,), name="wbik-demo-supervisor", daemon=True)
+    watch.start()
     latencies, residuals, statuses = [], [], {}
     walked = None
     try:
@@ -108,7 +123,12 @@ def run_demo(robot: str = "go1", log_dir: str = "logs", steps: int = 40,
                         time.sleep(0.1)
                     walked = pub.summary()
     finally:
-        app.close()
+        stop.set()
+        watch.join()
+        sup.close()
+    if sup.failure is not None:
+        print(f"wbik demo: the service failed: {sup.failure}")
+        return 1
     lat = np.array(latencies) * 1e3
     print("wbik demo: summary")
     print(f"  requests      {len(lat)}  ({', '.join(f'{k} {v}' for k, v in statuses.items())})")
@@ -118,7 +138,8 @@ def run_demo(robot: str = "go1", log_dir: str = "logs", steps: int = 40,
     if walked is not None:
         print(f"  walk          {walked.distance:.2f} m, {walked.setpoints} joint setpoints, "
               f"{walked.missed_ticks} missed ticks")
-    print(f"  log           {app.log_path} ({app.mcap.stats.written} messages)")
+    stats = sup.mcap.stats if sup.mcap is not None else None
+    print(f"  log           {sup.log_path} ({stats.written if stats else 0} messages)")
     return 0 if set(statuses) == {"CONVERGED"} and (not walks or (walked is not None and walked.distance > 0.05)) else 1
 
 
