@@ -80,6 +80,8 @@ def test_mistakes_in_flags_and_files_are_exit_2_in_one_line(tmp_path):
         "info-unknown-robot": (["info", "--robot", "dog9000"], "unknown robot 'dog9000'"),
         "view-unknown-robot": (["view", "--robot", "dog9000", "--connect", dead], "unknown robot 'dog9000'"),
         "demo-fixed-base": (["demo", "--robot", "planar2"], "planar2 has a fixed base"),
+        "demo-log-dir": (["demo", "--log-dir", "/proc/wbik-no-such-dir"],
+                         "cannot write the log at /proc/wbik-no-such-dir: No such file or directory"),
         "serve-bad-terrain": (["serve", "--terrain", "lava:3", "--no-log"], "lava"),
         "serve-bad-walk-rate": (["serve", "--log-walk-visual-rate", "-1", "--no-log"], "--log-walk-visual-rate must"),
         "serve-bad-visual-rate": (["serve", "--log-visual-rate", "nan", "--no-log"], "--log-visual-rate must"),

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import socket
+import sys
 import threading
 import time
 
@@ -80,13 +81,17 @@ def run_demo(robot: str = "go1", log_dir: str = "logs", steps: int = 40,
     print(f"wbik demo: starting the service for {robot} with an embedded Zenoh router on {endpoint}")
     from wbik.server.supervisor import ServiceFailed, Supervisor
 
+    from wbik_client.cli_support import CliError
+
     sup = Supervisor(AppOptions(robot=robot, zenoh=ZenohOptions(mode="router", listen=[endpoint]), log_dir=log_dir,
                                 stream=StreamOptions() if streams else None))
     try:
         sup.start()
     except ServiceFailed as exc:
-        print(f"wbik demo: the service did not start: {exc}")
+        print(f"wbik demo: error: the service did not start: {exc}", file=sys.stderr)
         return 1
+    except OSError as exc:  # the log directory cannot be made or written
+        raise CliError(f"cannot write the log at {exc.filename or log_dir}: {exc.strerror or exc}") from None
     stop = threading.Event()
     watch = threading.Thread(target=sup.run, args=(stop,), name="wbik-demo-supervisor", daemon=True)
     watch.start()
@@ -95,7 +100,7 @@ def run_demo(robot: str = "go1", log_dir: str = "logs", steps: int = 40,
     try:
         with WbikClient(robot, connect=[endpoint], timeout=5.0) as client:
             if not client.wait_for_service(10.0):
-                print("wbik demo: the service did not come up")
+                print("wbik demo: error: the service did not come up within 10 s", file=sys.stderr)
                 return 1
             seed = None
             phase_prev = None
@@ -127,7 +132,7 @@ def run_demo(robot: str = "go1", log_dir: str = "logs", steps: int = 40,
         watch.join()
         sup.close()
     if sup.failure is not None:
-        print(f"wbik demo: the service failed: {sup.failure}")
+        print(f"wbik demo: error: the service failed: {sup.failure}", file=sys.stderr)
         return 1
     lat = np.array(latencies) * 1e3
     print("wbik demo: summary")
