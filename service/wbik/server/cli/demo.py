@@ -81,17 +81,15 @@ def run_demo(robot: str = "go1", log_dir: str = "logs", steps: int = 40,
     print(f"wbik demo: starting the service for {robot} with an embedded Zenoh router on {endpoint}")
     from wbik.server.supervisor import ServiceFailed, Supervisor
 
-    from wbik_client.cli_support import CliError
+    from .serve import start_error
 
-    sup = Supervisor(AppOptions(robot=robot, zenoh=ZenohOptions(mode="router", listen=[endpoint]), log_dir=log_dir,
+    zenoh_opts = ZenohOptions(mode="router", listen=[endpoint])
+    sup = Supervisor(AppOptions(robot=robot, zenoh=zenoh_opts, log_dir=log_dir,
                                 stream=StreamOptions() if streams else None))
     try:
         sup.start()
-    except ServiceFailed as exc:
-        print(f"wbik demo: error: the service did not start: {exc}", file=sys.stderr)
-        return 1
-    except OSError as exc:  # the log directory cannot be made or written
-        raise CliError(f"cannot write the log at {exc.filename or log_dir}: {exc.strerror or exc}") from None
+    except (ServiceFailed, OSError) as exc:  # as wbik serve says it: one line, exit 2 or 1
+        raise start_error(exc, zenoh_opts, log_dir) from None
     stop = threading.Event()
     watch = threading.Thread(target=sup.run, args=(stop,), name="wbik-demo-supervisor", daemon=True)
     watch.start()

@@ -451,11 +451,8 @@ def cmd_serve(args) -> int:
     sup = Supervisor(opts)
     try:
         sup.start()
-    except ServiceFailed as exc:
-        raise _start_error(exc, zenoh_opts) from None
-    except OSError as exc:  # the log directory or file cannot be written
-        raise CliError(
-            f"cannot write the log at {exc.filename or args.log or args.log_dir}: {exc.strerror or exc}") from None
+    except (ServiceFailed, OSError) as exc:
+        raise start_error(exc, zenoh_opts, args.log or args.log_dir) from None
     routers = int(sup.workers["solve"].info.get("routers", 0))
     solve_where = describe(opts.solve_placement)
     print(f"wbik: serving {sup.key_solve} for {sup.robot.name} ({sup.robot.n_joints} joints); "
@@ -491,9 +488,12 @@ def cmd_serve(args) -> int:
     return Exit.OK
 
 
-def _start_error(exc, zenoh_opts) -> CliError:
-    """One line for a service that could not start: a port in use or a Zenoh that would not open
-    is a mistake in the command (exit 2); any other failure of a worker's start is exit 1."""
+def start_error(exc, zenoh_opts, log_where: str) -> CliError:
+    """One line for a service that could not start (``Supervisor.start`` raised ``exc``): a log it
+    cannot write (``log_where``: the file or folder asked for), a port in use or a Zenoh that would
+    not open is a mistake in the command (exit 2); any other failure of a worker's start is exit 1."""
+    if isinstance(exc, OSError):
+        return CliError(f"cannot write the log at {exc.filename or log_where}: {exc.strerror or exc}")
     reason = first_line(RuntimeError(exc.reason) if exc.reason else exc)
     if exc.kind == "ZError":
         if "os error 98" in reason or "Address already in use" in reason:
