@@ -23,10 +23,13 @@ from wbik.core import Configuration, load_robot
 from wbik.core.walking import BaseCommand, Segment
 from wbik.server.app import AppOptions
 from wbik.server.stream import StreamOptions
+from wbik.server.supervisor import ServiceFailed, Supervisor
 from wbik.server.zenoh_config import ZenohOptions
 from wbik.v1 import solve_pb2
 
 from wbik_client import WbikClient
+
+from .serve import start_error
 
 
 def free_port() -> int:
@@ -79,10 +82,6 @@ def run_demo(robot: str = "go1", log_dir: str = "logs", steps: int = 40,
     streams = walk_s > 0 and model.floating      # a fixed-base arm has nothing to walk
     walks = streams and len(model.feet) == 4     # the gaits are for four feet; bipeds stand and balance
     print(f"wbik demo: starting the service for {robot} with an embedded Zenoh router on {endpoint}")
-    from wbik.server.supervisor import ServiceFailed, Supervisor
-
-    from .serve import start_error
-
     zenoh_opts = ZenohOptions(mode="router", listen=[endpoint])
     sup = Supervisor(AppOptions(robot=robot, zenoh=zenoh_opts, log_dir=log_dir,
                                 stream=StreamOptions() if streams else None))
