@@ -16,12 +16,14 @@ class LoopMode(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     LOOP_MODE_UNSPECIFIED: _ClassVar[LoopMode]
     LOOP_MODE_OPEN: _ClassVar[LoopMode]
     LOOP_MODE_CLOSED: _ClassVar[LoopMode]
+    LOOP_MODE_FALLEN: _ClassVar[LoopMode]
 LOOP_MODE_UNSPECIFIED: LoopMode
 LOOP_MODE_OPEN: LoopMode
 LOOP_MODE_CLOSED: LoopMode
+LOOP_MODE_FALLEN: LoopMode
 
 class BaseCommand(_message.Message):
-    __slots__ = ("client_stamp", "sequence", "vx", "vy", "wz", "height", "roll", "pitch", "gait")
+    __slots__ = ("client_stamp", "sequence", "vx", "vy", "wz", "height", "roll", "pitch", "gait", "resume")
     CLIENT_STAMP_FIELD_NUMBER: _ClassVar[int]
     SEQUENCE_FIELD_NUMBER: _ClassVar[int]
     VX_FIELD_NUMBER: _ClassVar[int]
@@ -31,6 +33,7 @@ class BaseCommand(_message.Message):
     ROLL_FIELD_NUMBER: _ClassVar[int]
     PITCH_FIELD_NUMBER: _ClassVar[int]
     GAIT_FIELD_NUMBER: _ClassVar[int]
+    RESUME_FIELD_NUMBER: _ClassVar[int]
     client_stamp: _timestamp_pb2.Timestamp
     sequence: int
     vx: float
@@ -40,7 +43,8 @@ class BaseCommand(_message.Message):
     roll: float
     pitch: float
     gait: str
-    def __init__(self, client_stamp: _Optional[_Union[datetime.datetime, _timestamp_pb2.Timestamp, _Mapping]] = ..., sequence: _Optional[int] = ..., vx: _Optional[float] = ..., vy: _Optional[float] = ..., wz: _Optional[float] = ..., height: _Optional[float] = ..., roll: _Optional[float] = ..., pitch: _Optional[float] = ..., gait: _Optional[str] = ...) -> None: ...
+    resume: bool
+    def __init__(self, client_stamp: _Optional[_Union[datetime.datetime, _timestamp_pb2.Timestamp, _Mapping]] = ..., sequence: _Optional[int] = ..., vx: _Optional[float] = ..., vy: _Optional[float] = ..., wz: _Optional[float] = ..., height: _Optional[float] = ..., roll: _Optional[float] = ..., pitch: _Optional[float] = ..., gait: _Optional[str] = ..., resume: _Optional[bool] = ...) -> None: ...
 
 class FootTarget(_message.Message):
     __slots__ = ("frame", "position")
@@ -123,7 +127,7 @@ class TickTiming(_message.Message):
     def __init__(self, period: _Optional[float] = ..., dt: _Optional[float] = ..., compute: _Optional[float] = ..., lateness: _Optional[float] = ..., missed: _Optional[int] = ..., missed_total: _Optional[int] = ..., ticks_total: _Optional[int] = ...) -> None: ...
 
 class RobotState(_message.Message):
-    __slots__ = ("stamp", "tick", "time", "gait", "pending_gait", "stride_phase", "feet", "base", "base_velocity", "timing", "command_sequence", "command_timed_out", "ik_bounded", "rejected_commands", "last_error", "terrain", "mode", "base_estimate", "base_velocity_estimate", "measurement", "tick_faults", "last_fault", "ik_failed", "ik_message")
+    __slots__ = ("stamp", "tick", "time", "gait", "pending_gait", "stride_phase", "feet", "base", "base_velocity", "timing", "command_sequence", "command_timed_out", "ik_bounded", "rejected_commands", "last_error", "terrain", "mode", "base_estimate", "base_velocity_estimate", "measurement", "tick_faults", "last_fault", "ik_failed", "ik_message", "fall_reason")
     STAMP_FIELD_NUMBER: _ClassVar[int]
     TICK_FIELD_NUMBER: _ClassVar[int]
     TIME_FIELD_NUMBER: _ClassVar[int]
@@ -148,6 +152,7 @@ class RobotState(_message.Message):
     LAST_FAULT_FIELD_NUMBER: _ClassVar[int]
     IK_FAILED_FIELD_NUMBER: _ClassVar[int]
     IK_MESSAGE_FIELD_NUMBER: _ClassVar[int]
+    FALL_REASON_FIELD_NUMBER: _ClassVar[int]
     stamp: _timestamp_pb2.Timestamp
     tick: int
     time: float
@@ -172,7 +177,8 @@ class RobotState(_message.Message):
     last_fault: str
     ik_failed: bool
     ik_message: str
-    def __init__(self, stamp: _Optional[_Union[datetime.datetime, _timestamp_pb2.Timestamp, _Mapping]] = ..., tick: _Optional[int] = ..., time: _Optional[float] = ..., gait: _Optional[str] = ..., pending_gait: _Optional[str] = ..., stride_phase: _Optional[float] = ..., feet: _Optional[_Iterable[_Union[FootState, _Mapping]]] = ..., base: _Optional[_Union[_common_pb2.Pose, _Mapping]] = ..., base_velocity: _Optional[_Union[_common_pb2.Vec3, _Mapping]] = ..., timing: _Optional[_Union[TickTiming, _Mapping]] = ..., command_sequence: _Optional[int] = ..., command_timed_out: _Optional[bool] = ..., ik_bounded: _Optional[bool] = ..., rejected_commands: _Optional[int] = ..., last_error: _Optional[str] = ..., terrain: _Optional[str] = ..., mode: _Optional[_Union[LoopMode, str]] = ..., base_estimate: _Optional[_Union[_common_pb2.Pose, _Mapping]] = ..., base_velocity_estimate: _Optional[_Union[_common_pb2.Twist, _Mapping]] = ..., measurement: _Optional[_Union[MeasurementStatus, _Mapping]] = ..., tick_faults: _Optional[int] = ..., last_fault: _Optional[str] = ..., ik_failed: _Optional[bool] = ..., ik_message: _Optional[str] = ...) -> None: ...
+    fall_reason: str
+    def __init__(self, stamp: _Optional[_Union[datetime.datetime, _timestamp_pb2.Timestamp, _Mapping]] = ..., tick: _Optional[int] = ..., time: _Optional[float] = ..., gait: _Optional[str] = ..., pending_gait: _Optional[str] = ..., stride_phase: _Optional[float] = ..., feet: _Optional[_Iterable[_Union[FootState, _Mapping]]] = ..., base: _Optional[_Union[_common_pb2.Pose, _Mapping]] = ..., base_velocity: _Optional[_Union[_common_pb2.Vec3, _Mapping]] = ..., timing: _Optional[_Union[TickTiming, _Mapping]] = ..., command_sequence: _Optional[int] = ..., command_timed_out: _Optional[bool] = ..., ik_bounded: _Optional[bool] = ..., rejected_commands: _Optional[int] = ..., last_error: _Optional[str] = ..., terrain: _Optional[str] = ..., mode: _Optional[_Union[LoopMode, str]] = ..., base_estimate: _Optional[_Union[_common_pb2.Pose, _Mapping]] = ..., base_velocity_estimate: _Optional[_Union[_common_pb2.Twist, _Mapping]] = ..., measurement: _Optional[_Union[MeasurementStatus, _Mapping]] = ..., tick_faults: _Optional[int] = ..., last_fault: _Optional[str] = ..., ik_failed: _Optional[bool] = ..., ik_message: _Optional[str] = ..., fall_reason: _Optional[str] = ...) -> None: ...
 
 class MeasurementStatus(_message.Message):
     __slots__ = ("received", "rejected", "stale", "age", "last_error")
