@@ -4,12 +4,14 @@ simulator's ground truth. Looser bounds than ``make bench --only physics`` on sh
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from wbik.core import load_robot
 from wbik.core.walking import BaseCommand, WalkingController
-from wbik.sim import Simulation
+from wbik.sim import Simulation, menagerie_model
 from wbik.sim.lockstep import Lockstep
 
 
@@ -61,3 +63,45 @@ def test_open_loop_is_the_plan():
     log = run.run(6.0, BaseCommand(vx=0.3, gait="trot"))
     assert not log.fell
     assert log.velocity_heading(last=3.0)[0] < 0.8 * 0.3
+
+
+MENAGERIE = Path(__file__).parent / "data" / "menagerie_go1"
+
+
+def _sim(model: str) -> Simulation:
+    if model == "menagerie":  # a second Go1, made by others: damped joints, soft feet
+        return Simulation(menagerie_model(MENAGERIE, motors="pd"))
+    return Simulation.for_robot("go1")
+
+
+@pytest.mark.parametrize("model", ["own", "menagerie"])
+def test_stands_level_on_its_plan_after_walking(model):
+    """After a walk and a stop the robot stands as planned: level within 0.02 rad, the trunk within
+    5 mm of its planned height above its feet; every foot that landed is held on the ground (a
+    foot still in the air at its planned touch-down is put down, not held where it was)."""
+    ctl = WalkingController(load_robot("go1"))
+    run = Lockstep(ctl, _sim(model))
+    log = run.run(5.0, lambda t: BaseCommand(vx=0.3, gait="trot") if t < 2.5 else BaseCommand())
+    assert not log.fell
+    truth = run.sim.truth()
+    roll, pitch = truth.rpy[:2]
+    assert abs(roll) < 0.02 and abs(pitch) < 0.02, f"stands rolled {roll:+.3f}, pitched {pitch:+.3f} rad"
+    radius = ctl.robot.foot_radius
+    np.testing.assert_allclose(ctl.feet_targets[:, 2], radius, atol=1e-9)  # the plan's feet on the ground
+    # the legs' extension: the trunk above the feet's centres, as planned (soft feet sink: not counted)
+    extension = truth.base_position[2] - truth.foot_positions[:, 2].mean()
+    planned = ctl.base_target.translation[2] - radius
+    assert abs(extension - planned) < 0.005, f"trunk {1e3 * (extension - planned):+.1f} mm off its plan"
+
+
+@pytest.mark.parametrize("model", ["own", "menagerie"])
+def test_trots_sideways_at_the_commanded_speed(model):
+    """Sideways at 0.3 m/s, where a landing point chosen once at lift-off let the trunk rock in roll
+    until it fell: the swinging feet re-aim with the velocity of each tick."""
+    run = Lockstep(WalkingController(load_robot("go1")), _sim(model))
+    log = run.run(6.0, BaseCommand(vy=0.3, gait="trot"))
+    assert not log.fell, f"fell at {log.fell_at:.2f} s"
+    vx, vy, wz = log.velocity_heading(last=3.0)
+    assert abs(vy - 0.3) <= 0.1 * 0.3 and abs(vx) < 0.03 and abs(wz) < 0.05, (vx, vy, wz)
+    roll = np.array(log.rpy)[-1500:, 0]
+    assert np.sqrt(np.mean(roll ** 2)) < 0.12  # rocking, bounded (it grew to a fall)

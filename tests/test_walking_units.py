@@ -31,6 +31,7 @@ from wbik.core.walking import (
     raibert_offset,
     terrain_from_spec,
 )
+from wbik.core.walking.swing import blend
 
 finite = st.floats(-1.0, 1.0, allow_nan=False)
 
@@ -412,3 +413,23 @@ def test_a_biped_stands_and_balances_and_refuses_to_walk(name):
         ctl.set_gait("trot")
     ctl.check_command(BaseCommand(height=0.9 * ctl.stand_height))  # posture commands are fine
     assert all(s.contacts)
+
+
+def test_a_retargeted_swing_keeps_its_start_and_lands_on_the_new_point():
+    """Re-aiming a swing moves its path by (new end − old end)·σ(s): the foot is where it was at
+    lift-off (s = 0), lands on the new point (s = 1) with zero velocity, and the clearance follows
+    the new end."""
+    sw = SwingTrajectory([0.0, 0.0, 0.02], [0.1, 0.0, 0.02], 0.25, apex=0.08)
+    before = [sw.evaluate(t)[0] for t in (0.0, 0.1, 0.25)]
+    sw.retarget([0.14, 0.03, 0.05])
+    p0, v0 = sw.evaluate(0.0)
+    p1, v1 = sw.evaluate(0.25)
+    np.testing.assert_allclose(p0, before[0], atol=1e-15)
+    np.testing.assert_allclose(p1, [0.14, 0.03, 0.05], atol=1e-15)
+    np.testing.assert_allclose(v0, 0.0, atol=1e-12)
+    np.testing.assert_allclose(v1, 0.0, atol=1e-12)
+    sig = blend(0.1 / 0.25)[0]
+    mid = sw.evaluate(0.1)[0]
+    np.testing.assert_allclose(mid[:2], before[1][:2] + np.array([0.04, 0.03]) * sig, atol=1e-15)
+    assert sw.apex_z == pytest.approx(0.05 + 0.08)
+    assert sw.evaluate(0.125)[0][2] == pytest.approx(0.13)

@@ -50,6 +50,9 @@ class WalkingOptions:
     auto_stand: bool = True            # switch to standing after a stride at zero command
     terrain_tau: float = 0.15          # low-pass time constant of the terrain estimate (s)
     follow_terrain_attitude: bool = True
+    # a swing re-aims its landing point every tick (the velocity of now, the base's predicted) until this share
+    # of it has passed; 0: the landing point is chosen at lift-off only
+    retarget_until: float = 0.8
     foot_speed: float = 0.4            # max speed of a directly commanded foot target (m/s)
     footholds: FootholdOptions = field(default_factory=FootholdOptions)
     limits: BaseLimits = field(default_factory=BaseLimits)
@@ -86,6 +89,25 @@ class WalkingState:
 def _rot_rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
     R: np.ndarray = pin.rpy.rpyToMatrix(roll, pitch, yaw)
     return R
+
+
+class _Landing:
+    """Where a swinging foot lands (:func:`.footholds.foothold`) given this tick's base velocity
+    ``v`` (world, measured in closed loop), command ``v_cmd`` (world) and yaw rate: its hip's ground
+    point after ``horizon`` seconds of the base's current twist, plus the Raibert offset."""
+
+    def __init__(self, ctl: WalkingController, v: tuple[float, float], v_cmd: tuple[float, float], wz: float,
+                 stance_duration: float, height: float):
+        self.ctl, self.v, self.v_cmd, self.wz = ctl, v, v_cmd, wz
+        self.stance_duration, self.height = stance_duration, height
+
+    def at(self, foot: int, horizon: float) -> np.ndarray:
+        ctl = self.ctl
+        x, y, yaw = ctl.base.predict(horizon)
+        u, w = ctl.nominal_offsets[foot].tolist()
+        c, s = math.cos(yaw), math.sin(yaw)
+        return foothold((x + c * u - s * w, y + s * u + c * w), self.v, self.v_cmd, self.wz, self.stance_duration,
+                        self.height, ctl.ground, ctl.options.footholds)
 
 
 class WalkingController:
@@ -266,24 +288,34 @@ class WalkingController:
             sw = self.swings[i]
             if sw is not None:
                 # closed loop: the foot stands where it landed, not where it was meant to
-                self.stance_points[i] = (
-                    sw.end if est is None or not fb.options.measured_footholds else est.feet_kinematic[i].copy()
-                )
+                if est is None or not fb.options.measured_footholds:
+                    self.stance_points[i] = sw.end
+                else:  # where it landed, on the ground (a foot still above it at the planned touch-down is put down)
+                    p = est.feet_kinematic[i].copy()
+                    p[2] = self.ground.height(float(p[0]), float(p[1]))
+                    self.stance_points[i] = p
             self.swings[i] = None
-        if ev.lift_off:
-            v_world = b.velocity_world() if est is None else est.linear_velocity
+        swinging = [i for i, sw in enumerate(self.swings) if sw is not None and i not in ev.lift_off]
+        if ev.lift_off or (swinging and o.retarget_until > 0):
+            v = b.velocity_world() if est is None else est.linear_velocity
             c, s = math.cos(b.yaw), math.sin(b.yaw)
             cmd_c = self.base.clamp(cmd)
-            v_cmd = np.array([c * cmd_c.vx - s * cmd_c.vy, s * cmd_c.vx + c * cmd_c.vy])
+            landing = _Landing(self, (float(v[0]), float(v[1])),
+                               (c * cmd_c.vx - s * cmd_c.vy, s * cmd_c.vx + c * cmd_c.vy), b.wz, g.stance_duration,
+                               b.height)
             for i in ev.lift_off:
                 leg = self.scheduler.legs[i]
-                x, y, yaw = self.base.predict(leg.swing_duration)
-                cy, sy = math.cos(yaw), math.sin(yaw)
-                hip = np.array([x, y]) + np.array([[cy, -sy], [sy, cy]]).dot(self.nominal_offsets[i])
-                end = foothold(hip, v_world, v_cmd, b.wz, g.stance_duration, b.height, self.ground, o.footholds)
+                end = landing.at(i, leg.swing_duration)
                 start = self.stance_points[i].copy() if est is None else est.feet_kinematic[i].copy()
-                top = self.ground.max_height_along(start, end)
-                self.swings[i] = SwingTrajectory(start, end, leg.swing_duration, o.apex_height, top)
+                self.swings[i] = SwingTrajectory(start, end, leg.swing_duration, o.apex_height,
+                                                 self.ground.max_height_along(start, end))
+            # a swing in flight aims again with the velocity of now, until late in the swing (then it lands)
+            for i in swinging if o.retarget_until > 0 else ():
+                leg, sw = self.scheduler.legs[i], self.swings[i]
+                left = leg.swing_duration - (self.scheduler.time - leg.swing_start)
+                if sw is not None and left > (1.0 - o.retarget_until) * leg.swing_duration:
+                    end = landing.at(i, left)
+                    sw.retarget(end, self.ground.max_height_along(sw.start, end))
 
         # 5. foot targets at t + dt
         feet_prev = self.feet_targets

@@ -48,9 +48,19 @@ def clamp_disc(offset: ArrayLike, radius: float) -> np.ndarray:
     return clamped
 
 
-def foothold(hip_ground: Sequence[float] | np.ndarray, v: ArrayLike, v_cmd: ArrayLike, omega_z: float,
+def foothold(hip_ground: Sequence[float] | np.ndarray, v: Sequence[float] | np.ndarray,
+             v_cmd: Sequence[float] | np.ndarray, omega_z: float,
              stance_duration: float, height: float, terrain: Terrain, options: FootholdOptions) -> np.ndarray:
-    """The landing point (3,) in world coordinates; ``hip_ground`` is (x, y) of the hip at touch-down."""
-    off = clamp_disc(raibert_offset(v, v_cmd, omega_z, stance_duration, height, options), options.max_reach)
-    x, y = float(hip_ground[0] + off[0]), float(hip_ground[1] + off[1])
+    """The landing point (3,) in world coordinates; ``hip_ground`` is (x, y) of the hip at touch-down.
+    The same as :func:`raibert_offset` and :func:`clamp_disc`, in scalars (it runs for every swinging foot
+    every tick)."""
+    vx, vy = float(v[0]), float(v[1])
+    k, half = options.feedback_gain, 0.5 * stance_duration
+    lean = 0.5 * math.sqrt(max(height, 0.0) / options.gravity) * omega_z
+    ox = half * vx + k * (vx - float(v_cmd[0])) + lean * vy
+    oy = half * vy + k * (vy - float(v_cmd[1])) - lean * vx
+    n = math.hypot(ox, oy)
+    if n > options.max_reach:
+        ox, oy = ox * (options.max_reach / n), oy * (options.max_reach / n)
+    x, y = float(hip_ground[0]) + ox, float(hip_ground[1]) + oy
     return np.array([x, y, terrain.height(x, y)])

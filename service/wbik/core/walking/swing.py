@@ -39,12 +39,22 @@ class SwingTrajectory:
         self.start = np.asarray(start, dtype=float).copy()
         self.end = np.asarray(end, dtype=float).copy()
         self.duration = float(duration)
+        self.apex = float(apex)
         z0, z1 = self.start[2], self.end[2]
         top = max(z0, z1, ground_top if ground_top is not None else -np.inf) + apex
         self.apex_z = top
         self._b = float(top - 0.5 * (z0 + z1))
         # as plain floats: a 3-vector's numpy arithmetic costs more than the arithmetic (same values)
         self._p0 = self.start.tolist()
+        self._d = (self.end - self.start).tolist()
+
+    def retarget(self, end: ArrayLike, ground_top: float | None = None) -> None:
+        """Move the landing point (the path keeps its start, duration and clearance above the new end)."""
+        self.end = np.asarray(end, dtype=float).copy()
+        z0, z1 = self.start[2], self.end[2]
+        top = max(z0, z1, ground_top if ground_top is not None else -np.inf) + self.apex
+        self.apex_z = top
+        self._b = float(top - 0.5 * (z0 + z1))
         self._d = (self.end - self.start).tolist()
 
     def evaluate(self, t: float) -> tuple[np.ndarray, np.ndarray]:

@@ -61,6 +61,10 @@ class FlatTerrain(Terrain):
     def gradient(self, x: float, y: float) -> tuple[float, float]:
         return 0.0, 0.0
 
+    def max_height_along(self, a: Sequence[float] | np.ndarray, b: Sequence[float] | np.ndarray,
+                         samples: int = 9) -> float:
+        return self.z0
+
 
 class SlopeTerrain(Terrain):
     """h = z0 + gx·x + gy·y (a plane; ``gx = tan(pitch)`` climbs along +x)."""
@@ -208,6 +212,10 @@ class RaisedTerrain(Terrain):
 
     def height(self, x: float, y: float) -> float:
         return self.base.height(x, y) + self.dz
+
+    def max_height_along(self, a: Sequence[float] | np.ndarray, b: Sequence[float] | np.ndarray,
+                         samples: int = 9) -> float:
+        return self.base.max_height_along(a, b, samples) + self.dz
 
     def gradient(self, x: float, y: float) -> tuple[float, float]:
         return self.base.gradient(x, y)
