@@ -17,6 +17,7 @@ import pytest
 from walk_truth import SensorNoise, measurements, run_estimator, walk_truth
 from wbik.core import load_robot
 from wbik.core.estimation import (
+    BaseEstimate,
     BaseEstimator,
     ContactTrust,
     EstimatorOptions,
@@ -25,7 +26,7 @@ from wbik.core.estimation import (
     stance_progress,
 )
 from wbik.core.measurement import Measurement
-from wbik.core.walking import BaseCommand, FlatTerrain, SlopeTerrain
+from wbik.core.walking import BaseCommand, FlatTerrain, SlopeTerrain, WalkingController
 from wbik.core.walking.gait import gait_named
 
 GO1 = load_robot("go1")
@@ -303,3 +304,44 @@ def test_a_loop_faster_than_its_measurements_holds_the_differentiated_velocities
     assert rms(np.array(V)[half] - trot.v[half]).max() < 0.01
     assert rms(np.array(V)[1::2] - trot.v[0:-1:2][: len(V[1::2])]).max() < 0.01  # the repeats hold it
     assert rms(np.array(W)[half] - trot.omega[half]).max() < 0.005
+
+
+def test_a_propagated_estimate_moves_on_at_its_velocities():
+    """BaseEstimate.propagated(τ): p + v·τ, R·exp(ω τ) (ω in base axes), everything else as it was."""
+    R0 = pin.rpy.rpyToMatrix(0.1, -0.2, 0.7)
+    est = BaseEstimate(time=3.0, position=np.array([1.0, 2.0, 0.3]),
+                       quat_xyzw=pin.Quaternion(R0).coeffs().copy(), linear_velocity=np.array([0.5, -0.1, 0.02]),
+                       angular_velocity=np.array([0.3, 0.0, 1.2]), contact_trust=np.ones(4),
+                       feet_positions=np.zeros((4, 3)), feet_kinematic=np.ones((4, 3)),
+                       position_std=np.full(3, 0.01), velocity_std=np.full(3, 0.02))
+    tau = 0.02
+    p = est.propagated(tau)
+    np.testing.assert_allclose(p.position, est.position + tau * est.linear_velocity, atol=1e-15)
+    np.testing.assert_allclose(p.rotation, R0 @ pin.exp3(tau * est.angular_velocity), atol=1e-14)
+    assert p.time == pytest.approx(3.02)
+    np.testing.assert_array_equal(p.feet_kinematic, est.feet_kinematic)
+    assert est.propagated(0.0) is est and est.propagated(-1.0) is est
+
+
+def test_each_measurement_is_fused_at_its_own_instant_whatever_the_loop_rate():
+    """Δt comes from the robot's clock: the loop's dt does not change what a measurement does (a 4 ms
+    measurement fused by a loop of 2 ms gives the estimate of a loop of 4 ms). In the controller a
+    measurement handed again is not fused again: the estimate at the tick is it propagated by its age."""
+    robot = load_robot("go1")
+    cmd = lambda t: BaseCommand(0.3, 0.0, 0.2) if t > 0.1 else BaseCommand()  # noqa: E731
+    truth = walk_truth(robot, 1.6, 0.004, cmd)
+    meas = measurements(truth, SensorNoise(0.002, 0.1, 0.02, 0.3, 0.003), np.random.default_rng(1))
+    a, b = BaseEstimator(robot), BaseEstimator(robot)
+    for k, m in enumerate(meas[:400]):
+        c, progress = truth.contacts[k], truth.progress[k]
+        ea, eb = a.update(m, 0.004, c, progress), b.update(m, 0.002, c, progress)
+        if k:
+            np.testing.assert_array_equal(ea.position, eb.position)
+            np.testing.assert_array_equal(ea.linear_velocity, eb.linear_velocity)
+    ctl = WalkingController(robot)
+    for k, m in enumerate(meas[:100]):
+        s1 = ctl.tick(0.002, cmd(k * 0.004), m, 0.0)
+        fused = ctl.feedback.fused
+        s2 = ctl.tick(0.002, cmd(k * 0.004 + 0.002), m, 0.002)
+        assert s1.measurement_fused and not s2.measurement_fused and ctl.feedback.fused is fused
+        np.testing.assert_allclose(s2.estimate.position, fused.position + 0.002 * fused.linear_velocity, atol=1e-15)

@@ -34,12 +34,12 @@ class FailingTicks(WalkingController):
         super().__init__(robot)
         self.failures = 0
 
-    def tick(self, dt, command=None, measurement=None):
+    def tick(self, dt, command=None, measurement=None, measurement_age=None):
         if self.failures is None or self.failures > 0:
             if self.failures:
                 self.failures -= 1
             raise FloatingPointError("injected: the plan went non-finite")
-        return super().tick(dt, command, measurement)
+        return super().tick(dt, command, measurement, measurement_age)
 
 
 def _tokens(session, key):

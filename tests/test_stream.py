@@ -217,7 +217,7 @@ class RecordingController(WalkingController):
         self.infeasible = False
         self._extra: list = []
 
-    def tick(self, dt, command=None, measurement=None):
+    def tick(self, dt, command=None, measurement=None, measurement_age=None):
         from wbik.core import Configuration
         from wbik.core.tasks import FramePositionTask
 
@@ -232,7 +232,7 @@ class RecordingController(WalkingController):
             for t in self._extra:
                 self.ik.solver.remove_task(t)
             self._extra = []
-        s = super().tick(dt, command, measurement)
+        s = super().tick(dt, command, measurement, measurement_age)
         self.states.append(s)
         return s
 

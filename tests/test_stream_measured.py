@@ -127,7 +127,7 @@ def test_a_short_measurement_gap_keeps_the_estimate_and_a_long_one_restarts_it(r
         return m.mode
 
     def restarts() -> int:
-        return caplog.text.count("closed loop on wbik/go1/measured")
+        return caplog.text.count("closed loop on wbik/go1/measured, the plan anchored on the robot")
 
     def continued() -> int:
         return caplog.text.count("closed loop, the estimate goes on")

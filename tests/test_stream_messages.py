@@ -42,13 +42,19 @@ def ref_state(feet, terrain, tick, s: WalkingState, pending, seq, timed_out, c: 
                               last_error=c.last_error, tick_faults=c.tick_faults, last_fault=c.last_fault,
                               terrain=terrain)
     m.stamp.FromNanoseconds(stamp)
-    est = s.estimate
-    m.mode = stream_pb2.LOOP_MODE_CLOSED if s.closed_loop else stream_pb2.LOOP_MODE_OPEN
+    est = s.measured_estimate
+    m.mode = (stream_pb2.LOOP_MODE_FALLEN if s.fall_reason else
+              stream_pb2.LOOP_MODE_CLOSED if s.closed_loop else stream_pb2.LOOP_MODE_OPEN)
+    m.fall_reason = s.fall_reason
     ms = m.measurement
     ms.received, ms.rejected, ms.stale = c.measurements_received, c.measurements_rejected, c.measurements_stale
     ms.last_error = c.measurement_error
     if c.measurement_age is not None:
         ms.age = c.measurement_age
+    ms.repeated, ms.out_of_order, ms.lost = c.repeated, c.out_of_order, c.lost
+    ms.fused_ticks, ms.propagated_ticks = c.fused_ticks, c.propagated_ticks
+    if not np.isnan(c.latency):
+        ms.latency = c.latency
     for i, name in enumerate(feet):
         f = m.feet.add(frame=name, contact=s.contacts[i], phase=s.leg_phases[i], swing_progress=s.swing_progress[i])
         _ref_vec(f.target, s.feet_targets[i])
@@ -85,7 +91,10 @@ def states() -> list[WalkingState]:
     meas = measurements(truth, SensorNoise(0.002, 0.1, 0.02, 0.3, 0.003), np.random.default_rng(0))
     closed = WalkingController(robot)
     out += [closed.tick(dt, cmd(k * dt), m) for k, m in enumerate(meas)]
+    closed.options.fall.tilt = 0.0  # every tilt is a fall: safe-mode ticks
+    out += [closed.tick(dt, cmd(k * dt), m) for k, m in enumerate(meas[:40])]
     assert any(s.estimate is not None for s in out) and any(s.estimate is None for s in out)
+    assert any(s.fall_reason for s in out)
     assert any(s.feedforward_status for s in out), "no tick with a feedforward to encode"
     return out
 
@@ -93,7 +102,9 @@ def states() -> list[WalkingState]:
 counters = st.builds(LoopCounters, st.integers(0, 2**40), st.sampled_from(["", "bad command: NaN vx"]),
                      st.integers(0, 9), st.sampled_from(["", "FloatingPointError: x"]), st.integers(0, 10**6),
                      st.integers(0, 99), st.integers(0, 99), st.sampled_from(["", "stale"]),
-                     st.one_of(st.none(), st.floats(0.0, 1.0)))
+                     st.one_of(st.none(), st.floats(0.0, 1.0)), st.integers(0, 99), st.integers(0, 99),
+                     st.integers(0, 99), st.integers(0, 10**6), st.integers(0, 10**6),
+                     st.one_of(st.just(float("nan")), st.floats(0.0, 0.05)))
 timing = st.builds(Timing, period=st.sampled_from([0.002, 0.001]), dt=st.floats(1e-4, 0.01),
                    compute=st.floats(0, 1e-3), lateness=st.floats(-1e-3, 5e-3), missed=st.integers(0, 3),
                    missed_total=st.integers(0, 10**6), ticks_total=st.integers(0, 10**6))

@@ -25,7 +25,7 @@ import numpy as np
 
 @dataclass
 class Measurement:
-    time: float                                   # s, the robot's clock
+    time: float                                   # s, the robot's clock (NaN: not stamped)
     joint_positions: np.ndarray                   # rad (n_joints)
     joint_velocities: np.ndarray | None = None    # rad/s (n_joints)
     joint_torques: np.ndarray | None = None       # N·m (n_joints)

@@ -18,7 +18,8 @@ Validation (decode):
   (or both empty);
 * ``base_pose`` (when set) has a normalisable orientation; ``base_twist`` is read with it.
 
-Time: ``stamp`` is the robot's clock; :attr:`Measurement.time` = stamp seconds + nanos·1e-9.
+Time: ``stamp`` is the robot's clock; :attr:`Measurement.time` = stamp seconds + nanos·1e-9, NaN when
+the message has no stamp (the service then takes its arrival time, and cannot compensate its latency).
 """
 
 from __future__ import annotations
@@ -181,7 +182,7 @@ class MeasurementDecoder:
             )
         order = _order(names, self.joint_names, self._joint_index, "joint", "joint_names")
         m = Measurement(
-            time=msg.stamp.seconds + msg.stamp.nanos * 1e-9,
+            time=msg.stamp.seconds + msg.stamp.nanos * 1e-9 if msg.HasField("stamp") else math.nan,
             joint_positions=_arranged(msg.joint_positions, order, n, "joint_positions", optional=False),
             joint_velocities=_arranged(msg.joint_velocities, order, n, "joint_velocities", optional=True),
             joint_torques=_arranged(msg.joint_torques, order, n, "joint_torques", optional=True),

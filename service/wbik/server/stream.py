@@ -68,6 +68,7 @@ import numpy as np
 import zenoh
 
 from wbik.core import Robot
+from wbik.core.estimation.intake import MeasurementIntake
 from wbik.core.measurement import Measurement
 from wbik.core.walking import BaseCommand, WalkingController, WalkingOptions, gait_named, terrain_from_spec
 from wbik.core.walking.controller import WalkingState
@@ -99,9 +100,10 @@ class StreamOptions:
     apex_height: float = WalkingOptions.apex_height
     stride_duration: float | None = None  # seconds per stride; None: the gait's own (trot 0.5, walk 0.8, ...)
     idle_rate: float = 5.0      # ticks per second while idle (no subscriber, no command, at rest); 0: never idle
-    measurement_timeout: float = 0.05  # s: an older measurement is stale (the loop runs open until a fresh one)
-    # s: measurements back within this of going stale continue the estimate; after a longer gap
-    # (or the first time) the estimate starts again where the plan is
+    # s from a measurement's instant: an older newest one is stale (the loop stands, open, until a fresh one)
+    measurement_timeout: float = 0.05
+    # s: measurements back within this of stopping continue the estimate; after a longer gap (or the first
+    # time) the plan is anchored again on the robot where it stands
     estimate_hold: float = 0.5
 
     def validate(self) -> None:
@@ -206,6 +208,7 @@ class TickInputs:
     sequence: int
     timed_out: bool
     measurement: Measurement | None = None
+    measurement_age: float = 0.0   # s from the measurement's instant to the tick
 
 
 @dataclass
@@ -251,12 +254,18 @@ class StreamService:
         self.key_alive = keyexprs.alive_stream(ns, instance) if instance else None
         self.key_measured = keyexprs.measured(ns)
         self._decoder = MeasurementDecoder(robot.joint_names, robot.feet)
-        self._measured: tuple[float, int, Measurement] | None = None  # (monotonic receive time, sequence, measurement)
+        self._intake = MeasurementIntake()     # the newest measurement and the robot's clock (under _lock)
+        self.controller.feedback.options.estimate_hold = self.options.estimate_hold
         self.measurement_rejected = 0
         self.measurement_stale = 0
         self.measurement_error = ""
-        self._closed_loop = False
-        self._open_since: float | None = None  # when measurements last went stale (None: never closed yet)
+        self.fused_ticks = 0
+        self.propagated_ticks = 0
+        self._closed_loop = False              # the newest measurement was fresh at the last tick
+        self._was_closed = False               # the last tick was closed loop
+        self._open_since = time.monotonic()    # when the measurements last stopped
+        self._fallen = ""
+        self._resume = False                   # a command asked to leave the fall's safe mode
         self._lock = threading.Lock()
         self._base: tuple[float, int, BaseCommand] | None = None   # (monotonic receive time, sequence, command)
         self._feet: tuple[float, dict[str, np.ndarray]] | None = None
@@ -334,6 +343,7 @@ class StreamService:
             raise CommandError(str(exc), msg.sequence) from None
         with self._lock:
             self._base = (time.monotonic(), msg.sequence, cmd)
+            self._resume = self._resume or msg.resume
         return msg
 
     def _accept_measured(self, data: bytes) -> measurement_pb2.RobotMeasurement:
@@ -345,11 +355,8 @@ class StreamService:
         if m.imu_quat_xyzw is None and m.base_quat_xyzw is None:
             raise CommandError("no attitude (imu.orientation or base_pose): a measurement without one "
                                "cannot close the loop", seq)
-        with self._lock:
-            last = self._measured
-            if last is not None and seq and seq <= last[1]:
-                raise CommandError(f"out of order: sequence {seq} after {last[1]}", seq)
-            self._measured = (time.monotonic(), seq, m)
+        with self._lock:  # repeated, overtaken and lost ones are counted there, not refused
+            self._intake.offer(m, seq, time.monotonic())
         return msg
 
     def _check_workspace(self, feet: dict[str, np.ndarray], seq: int) -> None:
@@ -412,37 +419,47 @@ class StreamService:
                 self._feet, feet, dirty = None, None, True
         if dirty:
             ctl.set_feet(feet[1] if feet else None)
-        measurement = self._fresh_measurement(now)
+        measurement, age = self._fresh_measurement(now)
         if base is None or now - base[0] > self.options.cmd_timeout:
             b = ctl.base.state
             still = abs(b.vx) + abs(b.vy) + abs(b.wz) < 1e-9
-            return TickInputs(BaseCommand(gait="stand" if still else None), base[1] if base else 0, True, measurement)
-        return TickInputs(base[2], base[1], False, measurement)
+            return TickInputs(BaseCommand(gait="stand" if still else None), base[1] if base else 0, True,
+                              measurement, age)
+        return TickInputs(base[2], base[1], False, measurement, age)
 
-    def _fresh_measurement(self, now: float) -> Measurement | None:
-        """The latest measurement if it is fresh. Entering closed loop for the first time, or after
-        more than ``estimate_hold`` of open loop, restarts the estimate where the plan is; after a
-        shorter gap the estimate goes on from where it was (the robot did not jump to the plan)."""
+    def _fresh_measurement(self, now: float) -> tuple[Measurement | None, float]:
+        """The newest measurement and its age at ``now`` if it is younger than ``measurement_timeout``
+        (the controller fuses it once and propagates it over its age; see WalkingController.tick)."""
         with self._lock:
-            meas = self._measured
-        fresh = meas is not None and now - meas[0] <= self.options.measurement_timeout
+            meas, age = self._intake.latest, self._intake.age(now)
+        fresh = meas is not None and age <= self.options.measurement_timeout
         if meas is not None and not fresh:
             self.measurement_stale += 1
-        if fresh and not self._closed_loop:
-            gap = None if self._open_since is None else now - self._open_since
-            if gap is None or gap > self.options.estimate_hold:
-                b = self.controller.base.state
-                self.controller.feedback.reset(initial_xy=(b.x, b.y))  # the estimate starts where the plan is
-                log.info("walking loop of %s: closed loop on %s", self.namespace, self.key_measured)
-            else:
-                log.info("walking loop of %s: measurements back after %.0f ms: closed loop, the estimate goes on",
-                         self.namespace, gap * 1e3)
-        elif not fresh and self._closed_loop:
+        if self._closed_loop and not fresh:
             self._open_since = now
-            log.warning("walking loop of %s: measurements stopped (none within %g s): open loop",
-                        self.namespace, self.options.measurement_timeout)
+            log.warning("walking loop of %s: measurements stopped (none younger than %g s): the robot stands, "
+                        "open loop, until they return", self.namespace, self.options.measurement_timeout)
         self._closed_loop = fresh
-        return meas[2] if fresh else None
+        return (meas, age) if fresh else (None, 0.0)
+
+    def _loop_events(self, s: WalkingState, now: float) -> None:
+        """Log the loop closing (anchored on the robot, or its estimate going on), a fall, and count."""
+        if s.anchored:
+            log.info("walking loop of %s: closed loop on %s, the plan anchored on the robot where it stands",
+                     self.namespace, self.key_measured)
+        elif s.closed_loop and not self._was_closed:
+            log.info("walking loop of %s: measurements back after %.0f ms: closed loop, the estimate goes on",
+                     self.namespace, 1e3 * (now - self._open_since))
+        self._was_closed = s.closed_loop
+        if s.fall_reason and not self._fallen:
+            log.error("walking loop of %s: the robot fell (%s): walking stopped, the motors only damp until a base "
+                      "command with resume", self.namespace, s.fall_reason)
+        self._fallen = s.fall_reason
+        if s.closed_loop and s.estimate is not None and not s.fall_reason:
+            if s.measurement_fused:
+                self.fused_ticks += 1
+            else:
+                self.propagated_ticks += 1
 
     def _may_idle(self, now: float, last: WalkingState | None) -> bool:
         """Nobody listens, no command is in force and the plan is at rest."""
@@ -514,7 +531,13 @@ class StreamService:
             start = time.perf_counter()
             try:
                 inputs = self._tick_inputs(now)
-                s = self.controller.tick(dt, inputs.command, inputs.measurement)
+                with self._lock:
+                    resume, self._resume = self._resume, False
+                if resume and self.controller.resume():
+                    log.warning("walking loop of %s: resumed after the fall: the plan starts where the robot stands",
+                                self.namespace)
+                s = self.controller.tick(dt, inputs.command, inputs.measurement, inputs.measurement_age)
+                self._loop_events(s, now)
             except Exception as exc:  # keep the last setpoints, count, report, go on
                 self._tick_fault("control tick", exc)
                 failing_since = now if failing_since is None else failing_since
@@ -576,12 +599,15 @@ class StreamService:
         """RobotState bytes of the tick (stream_messages.py fills every field)."""
         sch = self.controller.scheduler
         with self._lock:
-            meas = self._measured
+            n = self._intake.counts
             c = LoopCounters(self.rejected, self.last_error, self.tick_faults, self.last_fault,
                              self._measurements.received - self.measurement_rejected,
-                             self.measurement_rejected, self.measurement_stale, self.measurement_error)
-        if meas is not None:
-            c.measurement_age = max(0.0, time.monotonic() - meas[0])
+                             self.measurement_rejected, self.measurement_stale, self.measurement_error,
+                             repeated=n.repeated, out_of_order=n.out_of_order, lost=n.gaps,
+                             fused_ticks=self.fused_ticks, propagated_ticks=self.propagated_ticks,
+                             latency=self._intake.latency())
+        if t.state.closed_loop:
+            c.measurement_age = self.controller.feedback.age
         timing = Timing(t.period, t.dt, t.compute, t.lateness, t.missed, self.missed, self.ticks)
         return self._messages.state(self.ticks, t.state, sch.pending.name if sch.pending else "", t.seq, t.timed_out,
                                     c, timing, stamp)

@@ -13,6 +13,7 @@ Not for two threads at once: the stream's loop thread holds it.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -36,7 +37,13 @@ class LoopCounters:
     measurements_rejected: int = 0
     measurements_stale: int = 0
     measurement_error: str = ""
-    measurement_age: float | None = None  # seconds since the measurement in use arrived; None: none in use
+    measurement_age: float | None = None  # s from the measurement's instant to the tick; None: none in use
+    repeated: int = 0
+    out_of_order: int = 0
+    lost: int = 0
+    fused_ticks: int = 0
+    propagated_ticks: int = 0
+    latency: float = math.nan
 
 
 class Timing(NamedTuple):
@@ -94,7 +101,7 @@ class TickMessages(Refilled):
               t: Timing, stamp: int) -> bytes:
         """``t``: the tick's timing as the message carries it (a negative lateness is sent as 0)."""
         self._fill()
-        m, est = self._state, s.estimate
+        m, est = self._state, s.measured_estimate  # the estimate at its measurement's instant (its age is sent)
         m.tick, m.time, m.gait, m.pending_gait, m.stride_phase = tick, s.time, s.gait, pending_gait, s.stride_phase
         m.command_sequence, m.command_timed_out = seq, timed_out
         step = s.step
@@ -102,11 +109,16 @@ class TickMessages(Refilled):
         m.rejected_commands, m.last_error, m.tick_faults, m.last_fault = c.rejected, c.last_error, c.tick_faults, \
             c.last_fault
         m.stamp.FromNanoseconds(stamp)
-        m.mode = stream_pb2.LOOP_MODE_CLOSED if s.closed_loop else stream_pb2.LOOP_MODE_OPEN
+        m.mode = (stream_pb2.LOOP_MODE_FALLEN if s.fall_reason else
+                  stream_pb2.LOOP_MODE_CLOSED if s.closed_loop else stream_pb2.LOOP_MODE_OPEN)
+        m.fall_reason = s.fall_reason
         position, orientation, velocity, tm, ms = self._base
         ms.received, ms.rejected, ms.stale = c.measurements_received, c.measurements_rejected, c.measurements_stale
         ms.last_error = c.measurement_error
         ms.age = c.measurement_age if c.measurement_age is not None else 0.0
+        ms.repeated, ms.out_of_order, ms.lost = c.repeated, c.out_of_order, c.lost
+        ms.fused_ticks, ms.propagated_ticks = c.fused_ticks, c.propagated_ticks
+        ms.latency = 0.0 if math.isnan(c.latency) else c.latency
         contacts, phases, progress = s.contacts, s.leg_phases, s.swing_progress
         targets, speeds, feet = s.feet_targets.tolist(), s.feet_velocities.tolist(), s.feet_positions.tolist()
         for i, (f, target, speed, at) in enumerate(self._feet):

@@ -63,6 +63,21 @@ def add_parser(sub) -> None:
     p.add_argument("--menagerie-motors", choices=["servo", "pd"], default="servo",
                    help="with --menagerie: its own position servos (default) or the PD motors")
     p.add_argument("--dump-mjcf", metavar="FILE", help="write the model's MJCF to FILE and exit")
+    n = p.add_argument_group("the measurement link (real time): measurements as a real robot's network delivers them")
+    n.add_argument("--latency", type=float, default=0.0, metavar="MS",
+                   help="each measurement arrives this many milliseconds after it was taken (default 0)")
+    n.add_argument("--jitter", type=float, default=0.0, metavar="MS",
+                   help="the latency varies uniformly by ± this many milliseconds (above the period: measurements "
+                        "overtake one another)")
+    n.add_argument("--repeat", type=float, default=0.0, metavar="SHARE",
+                   help="this share of the measurements (0–1) is the previous one sent again (same stamp, same "
+                        "sequence)")
+    n.add_argument("--drop", type=float, default=0.0, metavar="SHARE", help="this share of the measurements is lost")
+    n.add_argument("--measure-rate", type=float, default=None, metavar="HZ",
+                   help="the robot measures this many times a second (default: every tick, --rate)")
+    n.add_argument("--link-seed", type=int, default=0, help="seed of the link's draws (default 0)")
+    p.add_argument("--record", metavar="FILE.npz",
+                   help="write the simulator's ground truth per tick (base, feet, contacts) to FILE.npz when it stops")
     p.add_argument("--no-cpu-latency", action="store_true",
                    help="in real time, let idle CPUs sleep between ticks (default: as root, keep them awake through "
                         "/dev/cpu_dma_latency, as wbik serve does)")
@@ -133,6 +148,21 @@ def build_simulation(args):
     return robot, model, Simulation(model, noise=noise, ground_truth_base=args.truth, pushes=pushes)
 
 
+def link_options(args):
+    """The --latency … --measure-rate flags as LinkOptions (ValueError with one line on a bad value)."""
+    from .link import LinkOptions
+
+    link = LinkOptions(latency=args.latency * 1e-3, jitter=args.jitter * 1e-3, repeat=args.repeat, drop=args.drop,
+                       rate=args.measure_rate, seed=args.link_seed)
+    link.validate()
+    if link.degraded and args.lockstep:
+        raise ValueError("the measurement link flags (--latency, --jitter, --repeat, --drop, --measure-rate) are for "
+                         "real time: --lockstep is a function of the setpoints alone")
+    if args.measure_rate is not None and args.measure_rate > args.rate:
+        raise ValueError(f"--measure-rate {args.measure_rate:g} Hz is above the simulator's --rate {args.rate:g} Hz")
+    return link
+
+
 def _viewer(kind: str, robot, sim):
     from .viewer import MeshcatViewer, MujocoViewer, StatusLine, display_available
 
@@ -158,12 +188,14 @@ def cmd_sim(args) -> int:
     from wbik_client import protocol as keyexprs
 
     from .node import SimNode
+    from .recorder import TruthRecorder
 
     try:
         if not (1.0 <= args.rate <= 5000.0):
             raise _BadArgument(f"--rate must be in [1, 5000] Hz, got {args.rate!r}")
         ns = keyexprs.check_robot_name(args.namespace or args.robot)
         robot, model, sim = build_simulation(args)
+        link = link_options(args)
     except (_BadArgument, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -204,11 +236,12 @@ def cmd_sim(args) -> int:
         else:
             print(f"wbik sim: note: idle CPUs may sleep between ticks ({why}): as root, the loop keeps them awake "
                   "(--no-cpu-latency silences this)", flush=True)
+    recorder = TruthRecorder(args.record) if args.record else None
     node = SimNode(sim, session, ns, lockstep=args.lockstep, rate=args.rate, viewer=viewer, duration=args.duration,
-                   cpu_latency=awake)
+                   cpu_latency=awake, link=link, recorder=recorder)
     if getattr(viewer, "stats", "absent") is None:
         viewer.stats = node.stats
-    mode = "lockstep" if args.lockstep else "real time"
+    mode = "lockstep" if args.lockstep else "real time" + (f", measurements {link.describe()}" if link.degraded else "")
     print(
         f"wbik sim: {model.name} on {args.terrain}, {mode} at {args.rate:g} Hz (physics "
         f"{1 / model.params.timestep:g} Hz, motors {model.motors}); {node.key_joints} → {node.key_measured}",

@@ -10,24 +10,28 @@ its motor command (q, q̇, kp, kd, τ) goes to the simulated motors (``motors="p
 sends the positions alone with the simulator's default servo gains, as a robot driven by a plain
 position stream), the physics advances one period, the sensors are read. The same inputs give the
 same log, bit for bit. The log keeps the truth, the estimate and the plan at every tick.
+
+With a ``link`` (:class:`~wbik.sim.link.LinkOptions`) the measurements reach the controller as a
+network delivers them — late, jittered, repeated, dropped, at a rate of their own — through the same
+:class:`~wbik.core.estimation.intake.MeasurementIntake` and freshness rule as ``wbik serve``'s
+stream (``measurement_timeout``), in simulated time: still deterministic.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from wbik.core.estimation.intake import MeasurementIntake
+from wbik.core.measurement import Measurement
 from wbik.core.motor import MotorCommand
 from wbik.core.walking import BaseCommand, WalkingController
 
+from .analysis import FALL_HEIGHT, FALL_TILT, Trace
+from .link import LinkOptions, MeasurementLink
 from .simulation import Simulation
-
-#: a fall: the trunk below this height above the ground, or |roll|, |pitch| beyond FALL_TILT
-FALL_HEIGHT = 0.15
-FALL_TILT = 0.6
 
 
 @dataclass
@@ -45,8 +49,12 @@ class LockstepLog:
     estimate_position: list[np.ndarray] = field(default_factory=list)
     estimate_velocity: list[np.ndarray] = field(default_factory=list)
     ground: list[float] = field(default_factory=list)               # terrain height under the base
+    feet: list[np.ndarray] = field(default_factory=list)            # truth: foot centres (n_feet × 3)
+    contacts: list[np.ndarray] = field(default_factory=list)        # truth: the ground touches each foot
+    fused: list[bool] = field(default_factory=list)                 # the tick fused a new measurement
     ik_failed: int = 0
     fell_at: float | None = None
+    fall_detected_at: float | None = None                           # the controller declared the fall
 
     @property
     def fell(self) -> bool:
@@ -55,36 +63,24 @@ class LockstepLog:
     def arrays(self) -> dict[str, np.ndarray]:
         return {k: np.array(v) for k, v in self.__dict__.items() if isinstance(v, list)}
 
+    def trace(self) -> Trace:
+        """The truth as a :class:`~wbik.sim.analysis.Trace` (velocity, drift, height, attitude, swings)."""
+        return Trace(np.array(self.t), np.array(self.position), np.array(self.rpy), np.array(self.velocity),
+                     np.array(self.yaw_rate), np.array(self.feet), np.array(self.contacts), np.array(self.ground))
+
     def window(self, last: float) -> np.ndarray:
         t = np.array(self.t)
         return t >= t[-1] - last + 1e-9
 
     def velocity_heading(self, last: float = 5.0) -> np.ndarray:
         """Mean achieved (vx, vy, wz) in the heading frame over the last ``last`` seconds."""
-        w = self.window(last)
-        v = np.array(self.velocity)[w]
-        yaw = np.array(self.rpy)[w][:, 2]
-        c, s = np.cos(yaw), np.sin(yaw)
-        vx, vy = c * v[:, 0] + s * v[:, 1], -s * v[:, 0] + c * v[:, 1]
-        return np.array([vx.mean(), vy.mean(), np.mean(np.array(self.yaw_rate)[w])])
+        return self.trace().velocity_heading(last)
 
     def lateral_drift(self, last: float = 5.0, per: float = 5.0) -> float:
-        """Sideways drift (m) per ``per`` metres travelled over the last ``last`` seconds: the net
-        displacement across the commanded direction of travel (taken in the start heading), scaled
-        to ``per`` metres along it. NaN when the command does not translate the base."""
-        w = self.window(last)
-        cmd = np.array(self.command)[w].mean(axis=0)[:2]
-        n = float(np.linalg.norm(cmd))
-        if n < 1e-6:
-            return float("nan")
-        yaw0 = float(self.rpy[0][2])
-        c, s = math.cos(yaw0), math.sin(yaw0)
-        u = np.array([c * cmd[0] - s * cmd[1], s * cmd[0] + c * cmd[1]]) / n
-        p = np.array(self.position)[w][:, :2]
-        d = p[-1] - p[0]
-        along = float(d @ u)
-        across = float(abs(-u[1] * d[0] + u[0] * d[1]))
-        return across * per / along if along > 1e-3 else float("inf")
+        """Sideways drift (m) per ``per`` metres travelled over the last ``last`` seconds, across the
+        mean commanded direction of that window (:meth:`Trace.lateral_drift`)."""
+        cmd = np.array(self.command)[self.window(last)].mean(axis=0)[:2]
+        return self.trace().lateral_drift((float(cmd[0]), float(cmd[1])), last, per)
 
     def plan_offset(self) -> np.ndarray:
         """|truth − plan| in the plane (m) at every tick."""
@@ -100,14 +96,22 @@ class LockstepLog:
 
 class Lockstep:
     def __init__(self, controller: WalkingController, sim: Simulation, *, rate: float = 500.0, closed_loop: bool = True,
-                 motors: str = "pd"):
+                 motors: str = "pd", link: LinkOptions | None = None, measurement_timeout: float = 0.05,
+                 place: bool = True):
+        """``place``: set the simulated robot down in the controller's configuration (False: leave the
+        simulation as it is, e.g. a robot standing elsewhere than the plan)."""
         if motors not in ("pd", "position"):
             raise ValueError(f"motors must be 'pd' or 'position', got {motors!r}")
         self.controller, self.sim = controller, sim
         self.dt = 1.0 / rate
         self.closed_loop = closed_loop
         self.motors = motors
-        sim.reset(self._start_configuration())
+        self.link: MeasurementLink[tuple[int, Measurement]] | None = MeasurementLink(link) if link is not None else None
+        self._sequence = 0
+        self.intake = MeasurementIntake()
+        self.measurement_timeout = measurement_timeout
+        if place:
+            sim.reset(self._start_configuration())
 
     def _start_configuration(self) -> np.ndarray:
         """The controller's standing configuration, set down on the simulated ground."""
@@ -121,13 +125,17 @@ class Lockstep:
             command = (lambda c: (lambda t: c))(command)
         ctl, sim, dt = self.controller, self.sim, self.dt
         log = LockstepLog()
-        m = sim.measure()
+        self._measured(sim.measure())
         p = sim.model.params
         for k in range(int(round(duration / dt))):
             t = k * dt
             cmd = command(t)
-            s = ctl.tick(dt, cmd, m if self.closed_loop else None)
+            m, age = self._delivered(sim.time) if self.closed_loop else (None, None)
+            s = ctl.tick(dt, cmd, m, age)
             log.ik_failed += s.step.failed
+            log.fused.append(s.measurement_fused)
+            if s.fall_reason and log.fall_detected_at is None:
+                log.fall_detected_at = t + dt
             if self.motors == "pd" and s.motor is not None:
                 sim.command(s.motor)
             else:
@@ -135,7 +143,7 @@ class Lockstep:
                                                        s.motor.dq if s.motor is not None else np.zeros(len(s.joints)),
                                                        p.default_kp, p.default_kd))
             sim.step(dt)
-            m = sim.measure()
+            self._measured(sim.measure())
             tr = sim.truth()
             log.t.append(t + dt)
             log.command.append((cmd.vx, cmd.vy, cmd.wz))
@@ -143,6 +151,8 @@ class Lockstep:
             log.rpy.append(tr.rpy)
             log.velocity.append(tr.base_linear_velocity)
             log.yaw_rate.append(float(tr.base_angular_velocity[2]))
+            log.feet.append(tr.foot_positions)
+            log.contacts.append(tr.contacts)
             log.plan_position.append(s.base_position)
             log.plan_velocity.append(s.base_velocity)
             est = s.estimate
@@ -156,3 +166,22 @@ class Lockstep:
                 if stop_on_fall:
                     break
         return log
+
+    def _measured(self, m: Measurement) -> None:
+        """The sensors were read at ``m.time``: straight to the controller, or into the link (numbered)."""
+        if self.link is None:
+            self.intake.offer(m, 0, m.time)
+        elif self.link.wants(m.time):
+            self._sequence += 1
+            self.link.send((self._sequence, m), m.time)
+
+    def _delivered(self, now: float) -> tuple[Measurement | None, float | None]:
+        """The newest measurement at ``now`` and its age (None, None: none fresh), as the stream decides."""
+        if self.link is not None:
+            for seq, m in self.link.due(now):
+                self.intake.offer(m, seq, now)
+        m = self.intake.latest
+        if m is None:
+            return None, None
+        age = self.intake.age(now)
+        return (m, age) if age <= self.measurement_timeout else (None, None)

@@ -18,6 +18,12 @@ holds the liveliness token ``wbik/<ns>/sim/alive`` while it runs. Two modes:
   (real time drops what a congested link cannot carry: the next period brings a newer one). A
   lockstep sender should publish its setpoints the same way.
 
+With a ``link`` (:class:`~wbik.sim.link.LinkOptions`, real time only) the measurements leave as a
+real robot's do: at a rate of their own, some dropped, some replaced by the previous one sent
+again, each published after a latency with jitter by a thread of its own (so they overtake one
+another when the jitter exceeds the period). Lockstep ignores it: it must be a function of the
+setpoints alone.
+
 A setpoint that cannot be used (undecodable, unknown or missing joints, lengths that do not match,
 non-finite values, negative gains) is dropped, counted in ``rejected`` and logged; the loop goes on.
 An exception inside the loop is a bug: it is logged with its traceback, the token is withdrawn,
@@ -43,6 +49,8 @@ from wbik.v1 import stream_pb2
 
 from wbik_client import protocol as keyexprs
 
+from .link import LinkOptions, MeasurementLink
+from .recorder import TruthRecorder
 from .simulation import Simulation
 
 log = logging.getLogger("wbik.sim")
@@ -116,7 +124,8 @@ class SimNode:
 
     def __init__(self, sim: Simulation, session: zenoh.Session, namespace: str,
                  *, lockstep: bool = False, rate: float = 500.0,
-                 viewer=None, duration: float | None = None, cpu_latency: CpuLatency | None = None):
+                 viewer=None, duration: float | None = None, cpu_latency: CpuLatency | None = None,
+                 link: LinkOptions | None = None, recorder: TruthRecorder | None = None):
         if not (math.isfinite(rate) and 1.0 <= rate <= 5000.0):
             raise ValueError(f"control rate must be in [1, 5000] Hz, got {rate!r}")
         self.sim = sim
@@ -146,6 +155,15 @@ class SimNode:
         self._pub = session.declare_publisher(self.key_measured, congestion_control=congestion)
         self._sub = session.declare_subscriber(self.key_joints, self._on_joints)
         self._token = session.liveliness().declare_token(keyexprs.sim_alive(self.namespace))
+        self.recorder = recorder
+        self.link: MeasurementLink[bytes] | None = None
+        self._link_wake = threading.Condition()
+        self._link_thread: threading.Thread | None = None
+        if link is not None and link.degraded and not lockstep:
+            self.link = MeasurementLink(link)
+            self._link_thread = threading.Thread(target=self._deliver, name=f"wbik-sim-link-{self.namespace}",
+                                                 daemon=True)
+            self._link_thread.start()
         self._thread = threading.Thread(target=self._run, name=f"wbik-sim-{self.namespace}", daemon=True)
         self._thread.start()
 
@@ -171,11 +189,41 @@ class SimNode:
         return None
 
     def _publish(self) -> None:
+        if self.recorder is not None:
+            self.recorder.record(self.sim)
+        link = self.link
+        if link is not None and not link.wants(self.sim.time):
+            return  # the robot measures at a rate of its own
         self._sequence += 1
         data = encode_measurement(self.sim.measure(), self._joint_names, self._feet, self._sequence).SerializeToString()
-        self._pub.put(data)
         self._last_measurement = data
-        self.stats.published += 1
+        if link is None:
+            self._pub.put(data)
+            self.stats.published += 1
+            return
+        with self._link_wake:
+            link.send(data, time.monotonic())
+            self._link_wake.notify()
+
+    def _deliver(self) -> None:
+        """The link's thread: each measurement published at its arrival time (see the module docstring)."""
+        link = self.link
+        assert link is not None
+        try:
+            while not self._stop.is_set():
+                with self._link_wake:
+                    wait = link.next_due() - time.monotonic()
+                    if wait > 0:
+                        self._link_wake.wait(min(wait, 0.05))
+                    ready = link.due(time.monotonic())
+                for data in ready:
+                    self._pub.put(data)
+                    self.stats.published += 1
+        except BaseException as exc:  # a dead link is a dead robot: say so, as the loop's own failures
+            self.error = exc
+            log.exception("the measurement link failed")
+            self.failed.set()
+            self._stop.set()
 
     # -- the loop ------------------------------------------------------------------------------
     def _run(self) -> None:
@@ -272,6 +320,12 @@ class SimNode:
     def close(self) -> None:
         self._stop.set()
         self._thread.join(timeout=5.0)
+        if self._link_thread is not None:
+            with self._link_wake:
+                self._link_wake.notify()
+            self._link_thread.join(timeout=5.0)
+        if self.recorder is not None:
+            self.recorder.close()
         for h in (self._sub, self._pub, self._token):
             try:
                 h.undeclare()

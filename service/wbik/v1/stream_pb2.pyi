@@ -181,15 +181,27 @@ class RobotState(_message.Message):
     def __init__(self, stamp: _Optional[_Union[datetime.datetime, _timestamp_pb2.Timestamp, _Mapping]] = ..., tick: _Optional[int] = ..., time: _Optional[float] = ..., gait: _Optional[str] = ..., pending_gait: _Optional[str] = ..., stride_phase: _Optional[float] = ..., feet: _Optional[_Iterable[_Union[FootState, _Mapping]]] = ..., base: _Optional[_Union[_common_pb2.Pose, _Mapping]] = ..., base_velocity: _Optional[_Union[_common_pb2.Vec3, _Mapping]] = ..., timing: _Optional[_Union[TickTiming, _Mapping]] = ..., command_sequence: _Optional[int] = ..., command_timed_out: _Optional[bool] = ..., ik_bounded: _Optional[bool] = ..., rejected_commands: _Optional[int] = ..., last_error: _Optional[str] = ..., terrain: _Optional[str] = ..., mode: _Optional[_Union[LoopMode, str]] = ..., base_estimate: _Optional[_Union[_common_pb2.Pose, _Mapping]] = ..., base_velocity_estimate: _Optional[_Union[_common_pb2.Twist, _Mapping]] = ..., measurement: _Optional[_Union[MeasurementStatus, _Mapping]] = ..., tick_faults: _Optional[int] = ..., last_fault: _Optional[str] = ..., ik_failed: _Optional[bool] = ..., ik_message: _Optional[str] = ..., fall_reason: _Optional[str] = ...) -> None: ...
 
 class MeasurementStatus(_message.Message):
-    __slots__ = ("received", "rejected", "stale", "age", "last_error")
+    __slots__ = ("received", "rejected", "stale", "age", "last_error", "repeated", "out_of_order", "lost", "fused_ticks", "propagated_ticks", "latency")
     RECEIVED_FIELD_NUMBER: _ClassVar[int]
     REJECTED_FIELD_NUMBER: _ClassVar[int]
     STALE_FIELD_NUMBER: _ClassVar[int]
     AGE_FIELD_NUMBER: _ClassVar[int]
     LAST_ERROR_FIELD_NUMBER: _ClassVar[int]
+    REPEATED_FIELD_NUMBER: _ClassVar[int]
+    OUT_OF_ORDER_FIELD_NUMBER: _ClassVar[int]
+    LOST_FIELD_NUMBER: _ClassVar[int]
+    FUSED_TICKS_FIELD_NUMBER: _ClassVar[int]
+    PROPAGATED_TICKS_FIELD_NUMBER: _ClassVar[int]
+    LATENCY_FIELD_NUMBER: _ClassVar[int]
     received: int
     rejected: int
     stale: int
     age: float
     last_error: str
-    def __init__(self, received: _Optional[int] = ..., rejected: _Optional[int] = ..., stale: _Optional[int] = ..., age: _Optional[float] = ..., last_error: _Optional[str] = ...) -> None: ...
+    repeated: int
+    out_of_order: int
+    lost: int
+    fused_ticks: int
+    propagated_ticks: int
+    latency: float
+    def __init__(self, received: _Optional[int] = ..., rejected: _Optional[int] = ..., stale: _Optional[int] = ..., age: _Optional[float] = ..., last_error: _Optional[str] = ..., repeated: _Optional[int] = ..., out_of_order: _Optional[int] = ..., lost: _Optional[int] = ..., fused_ticks: _Optional[int] = ..., propagated_ticks: _Optional[int] = ..., latency: _Optional[float] = ...) -> None: ...

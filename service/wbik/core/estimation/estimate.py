@@ -7,7 +7,7 @@ axes. Arrays indexed by foot follow ``robot.feet``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pinocchio as pin
@@ -40,3 +40,13 @@ class BaseEstimate:
         """R = world ← base from the quaternion."""
         R: np.ndarray = pin.Quaternion(np.asarray(self.quat_xyzw, dtype=float)).toRotationMatrix()
         return R
+
+    def propagated(self, tau: float) -> BaseEstimate:
+        """The estimate ``tau`` seconds later (a measurement's latency): the base moved on at its
+        velocity and turned at its angular velocity; the feet, the trust and the covariances as they
+        were. ``tau`` ≤ 0 returns this estimate itself."""
+        if not tau > 0.0:
+            return self
+        R = self.rotation.dot(pin.exp3(np.asarray(self.angular_velocity, dtype=float) * tau))
+        return replace(self, time=self.time + tau, position=self.position + self.linear_velocity * tau,
+                       quat_xyzw=pin.Quaternion(R).coeffs().copy())

@@ -14,10 +14,14 @@ before lift-off), dt and optionally the terrain, and returns a :class:`BaseEstim
    the foot's height at touch-down (no terrain), and the external base position/velocity when the
    measurement carries them and the options allow.
 
-Δt is the time between the two measurements on the robot's clock (``Measurement.time``) when it
-advanced, else the tick's dt. A loop that ticks faster than its measurements come hands the same
-measurement to several ticks: such a repeat (the same time and the same joint positions) holds the
-differentiated velocities of the last new measurement instead of differentiating to zero.
+Every step of the update (the attitude filter, the contact trust's ramps, the Kalman prediction,
+the differentiated velocities) spans Δt, the time between this measurement and the previous one on
+the robot's clock (``Measurement.time``), whatever the control loop's own rate: a measurement that
+arrives late or after lost ones is fused at its own instant. Δt falls back to the caller's dt when
+the robot's clock did not advance. The caller fuses each measurement once (a loop that ticks faster
+than its measurements come propagates the last estimate, :meth:`BaseEstimate.propagated`); a
+measurement handed again anyway (the same time and joint positions) holds the differentiated
+velocities of the last new one instead of differentiating to zero.
 
 The first update initialises the state from the kinematics: p_xy from the external position, else
 ``initial_xy``; p_z so the stance feet stand on the terrain (z = 0 without one); v = 0 (or external).
@@ -137,7 +141,8 @@ class BaseEstimator:
     def update(self, measurement: Measurement, dt: float, planned_contacts: Sequence[bool] | None = None,
                stance_progress: Sequence[float | None] | None = None,
                terrain: HasHeight | HeightFunction | None = None) -> BaseEstimate:
-        """Fuse one measurement taken dt after the previous one; see the module docstring.
+        """Fuse one measurement; ``dt`` is used only where the robot's clock did not advance (see the
+        module docstring).
 
         ``planned_contacts``/``stance_progress`` follow ``robot.feet`` (the gait's contact flags and
         each stance foot's progress s ∈ [0, 1], None where unknown). ``terrain``: a
@@ -162,7 +167,7 @@ class BaseEstimator:
         t, q_prev = float(m.time), self._q_prev
         differentiate = dq is None or (gyro is None and ext_w is None)
         repeat = differentiate and q_prev is not None and t == self._t_prev and np.array_equal(q, q_prev)
-        span = t - self._t_prev if t > self._t_prev and math.isfinite(t) else dt
+        span = t - self._t_prev if t > self._t_prev and math.isfinite(t) else dt  # Δt on the robot's clock
         if dq is not None:
             dq_source = "measured"
         else:
@@ -174,7 +179,7 @@ class BaseEstimator:
         self._t_prev = t
 
         # 2. attitude and angular velocity
-        R = self.attitude.update(dt, quat, gyro, ext_quat).copy()
+        R = self.attitude.update(span, quat, gyro, ext_quat).copy()
         if gyro is not None:
             omega, w_source = gyro, "imu"
         elif ext_w is not None:
@@ -197,7 +202,7 @@ class BaseEstimator:
             rel = rel - np.array([0.0, 0.0, rho])
             w = self.legs.w.dot(R.T)             # the feet's angular velocities, world axes
             leg_v = leg_v - rho * np.column_stack([-w[:, 1], w[:, 0], np.zeros(len(w))])  # w × (−ρ ẑ) = ρ(−w_y, w_x, 0)
-        c = self.trust.update(dt, planned_contacts, None if m.contacts is None else list(m.contacts), stance_progress)
+        c = self.trust.update(span, planned_contacts, None if m.contacts is None else list(m.contacts), stance_progress)
 
         # 5. filter
         kf = self.kf
@@ -207,7 +212,7 @@ class BaseEstimator:
             self._initialize(rel, c, height_fn, use_p, use_v)
         else:
             a_world = None if acc is None else R.dot(acc) + self.gravity
-            kf.predict(dt, a_world, c)
+            kf.predict(span, a_world, c)
         heights = self._stance_heights(rel, c, height_fn)
         kf.update(rel, leg_v, c, heights, use_p, use_v)
 

@@ -60,6 +60,9 @@ class FeedbackOptions:
     # "plan": the IK steps from its last solution; "measured": from the estimated base and the encoders
     warm_start: str = "plan"
     measured_footholds: bool = True     # a foot that touches down stands where it is measured, not where it was planned
+    # s without any measurement after which the estimate is dropped: the next measurement anchors the plan on
+    # the robot again (shorter gaps: the estimate goes on, the plan stays where it is)
+    estimate_hold: float = 0.5
     feedforward: bool = True            # send τ = gravity + stance forces (and the base PD)
     base_gains: BaseFeedbackGains = field(default_factory=lambda: BaseFeedbackGains(yaw=True))
     estimator: EstimatorOptions = field(default_factory=EstimatorOptions)
@@ -68,7 +71,7 @@ class FeedbackOptions:
     def validate(self) -> None:
         if self.warm_start not in ("measured", "plan"):
             raise ValueError(f"warm_start must be 'measured' or 'plan', got {self.warm_start!r}")
-        for name in ("reanchor_tau", "max_lag", "max_yaw_lag", "ki_height",
+        for name in ("reanchor_tau", "max_lag", "max_yaw_lag", "ki_height", "estimate_hold",
                      "max_height_correction", "ki_attitude", "max_attitude_correction"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
@@ -94,7 +97,10 @@ class Feedback:
         self.feedforward = Feedforward(robot, o.forces)
         self.height_correction = 0.0
         self.attitude_correction = np.zeros(2)  # roll, pitch
-        self.estimate: BaseEstimate | None = None
+        self.estimate: BaseEstimate | None = None  # at the tick (propagated)
+        self.fused: BaseEstimate | None = None     # at the newest measurement fused
+        self.measurement: Measurement | None = None  # the newest measurement fused
+        self.age = 0.0                               # from its instant to the tick (s)
 
     def reset(self, initial_xy: tuple[float, float] | None = None) -> None:
         """Start the estimate again (measurements resumed after a gap), at ``initial_xy`` when given."""
@@ -104,12 +110,20 @@ class Feedback:
         self.estimator = BaseEstimator(self.robot, opts)
         self.height_correction = 0.0
         self.attitude_correction[:] = 0.0
-        self.estimate = None
+        self.estimate = self.fused = self.measurement = None
+        self.age = 0.0
 
     def estimate_base(self, measurement: Measurement, dt: float, gait: Gait | str, leg_phases: Sequence[float],
-                      contacts: Sequence[bool], terrain: Terrain | None) -> BaseEstimate:
-        progress = planned_progress(gait, leg_phases, contacts)
-        self.estimate = self.estimator.update(measurement, dt, contacts, progress, terrain)
+                      contacts: Sequence[bool], terrain: Terrain | None, age: float = 0.0) -> BaseEstimate:
+        """The base at this tick: ``measurement`` fused when it is newer than the last one fused (a
+        repeat is not fused twice), then propagated by ``age``, the time from the measurement's
+        instant to the tick (its latency; on repeats, how long it has been the newest)."""
+        if self.fused is None or measurement.time > self.fused.time:
+            progress = planned_progress(gait, leg_phases, contacts)
+            self.fused = self.estimator.update(measurement, dt, contacts, progress, terrain)
+            self.measurement = measurement
+        self.age = max(0.0, float(age))
+        self.estimate = self.fused.propagated(self.age)
         return self.estimate
 
     def _current(self) -> BaseEstimate:
@@ -159,10 +173,18 @@ class Feedback:
                                            -o.max_attitude_correction, o.max_attitude_correction)
         return self.height_correction, self.attitude_correction
 
-    def measured_configuration(self, measurement: Measurement) -> np.ndarray:
-        """q (nq) of the robot as measured: the estimated base and the encoders (clipped into limits)."""
+    def measured_configuration(self, measurement: Measurement | None = None) -> np.ndarray:
+        """q (nq) of the robot as measured, at the tick: the estimated base and the encoders of the newest
+        measurement (``measurement``: that one instead), moved on by their velocities over its age;
+        clipped into the joint limits."""
         est, r = self._current(), self.robot
-        return r.clip(r.make_q(est.position, est.quat_xyzw, np.asarray(measurement.joint_positions, dtype=float)))
+        m = measurement if measurement is not None else self.measurement
+        if m is None:
+            raise RuntimeError("no measurement fused yet")
+        joints = np.asarray(m.joint_positions, dtype=float)
+        if self.age > 0.0 and m.joint_velocities is not None:
+            joints = joints + np.asarray(m.joint_velocities, dtype=float) * self.age
+        return r.clip(r.make_q(est.position, est.quat_xyzw, joints))
 
     def torques(self, q: np.ndarray, contacts: Sequence[bool], terrain: Terrain | None, plan_pose: pin.SE3 | None,
                 plan_velocity_world: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray, FeedforwardInfo]:

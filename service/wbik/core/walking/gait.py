@@ -15,17 +15,24 @@ at once (θ is kept, running swings keep their clocks).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 
 @dataclass(frozen=True)
 class Gait:
-    """A periodic foot pattern; ``offsets`` follow the robot's feet order (FL, FR, RL, RR for the Go1)."""
+    """A periodic foot pattern; ``offsets`` follow the robot's feet order (FL, FR, RL, RR for the Go1).
+
+    ``envelope`` is what the gait can follow: the largest ground speed of a hip (forward, sideways;
+    base velocity plus the yaw rate's share at that hip) at the gait's own stride, measured in
+    physics on two Go1 models (:func:`command_scale`); None: not measured, only the base limits apply.
+    """
 
     name: str
     period: float                 # stride duration T (s)
     duty: float                   # duty factor β: stance fraction of the stride
     offsets: tuple[float, ...]    # phase offset oᵢ of each leg, in [0, 1)
+    envelope: tuple[float, float] | None = None  # max hip ground speed (forward, sideways), m/s
 
     def __post_init__(self) -> None:
         if not (self.period > 0 and math.isfinite(self.period)):
@@ -56,11 +63,29 @@ class Gait:
 # number of legs: a biped stands and balances, it does not walk with these patterns.
 GAITS: dict[str, Gait] = {
     "stand": Gait("stand", 1.0, 1.0, (0.0, 0.0, 0.0, 0.0)),
-    "trot": Gait("trot", 0.5, 0.5, (0.0, 0.5, 0.5, 0.0)),      # diagonal pairs
+    "trot": Gait("trot", 0.5, 0.5, (0.0, 0.5, 0.5, 0.0), (1.0, 0.35)),  # diagonal pairs
     "pace": Gait("pace", 0.5, 0.5, (0.0, 0.5, 0.0, 0.5)),      # lateral pairs
     "bound": Gait("bound", 0.4, 0.5, (0.0, 0.0, 0.5, 0.5)),    # front pair, rear pair
-    "walk": Gait("walk", 0.8, 0.75, (0.0, 0.5, 0.75, 0.25)),   # one foot at a time: FL, RR, FR, RL
+    "walk": Gait("walk", 0.8, 0.75, (0.0, 0.5, 0.75, 0.25), (0.4, 0.3)),  # one foot at a time: FL, RR, FR, RL
 }
+
+
+def command_scale(gait: Gait, vx: float, vy: float, wz: float, hips: Sequence[tuple[float, float]]) -> float:
+    """The factor s ∈ (0, 1] that brings the command (vx, vy, ωz) (heading frame) inside the gait's
+    envelope: every hip at (x, y) from the base moves over the ground at u = (vx − ωz·y, vy + ωz·x),
+    and (uₓ/Vₓ)² + (u_y/V_y)² ≤ 1 must hold for the envelope (Vₓ, V_y), scaled by the gait's own stance
+    over this one's (a longer stance steps further at the same speed). The whole command is scaled,
+    so its direction and its turning share stay. 1 for a gait without an envelope."""
+    if gait.envelope is None or gait.is_stand:
+        return 1.0
+    own = GAITS.get(gait.name)
+    stretch = own.stance_duration / gait.stance_duration if own is not None else 1.0
+    vmax_x, vmax_y = gait.envelope[0] * stretch, gait.envelope[1] * stretch
+    worst = 0.0
+    for x, y in hips:
+        ux, uy = (vx - wz * y) / vmax_x, (vy + wz * x) / vmax_y
+        worst = max(worst, ux * ux + uy * uy)
+    return 1.0 if worst <= 1.0 else 1.0 / math.sqrt(worst)
 
 
 def gait_named(name: str, period: float | None = None, duty: float | None = None) -> Gait:
@@ -139,6 +164,12 @@ class GaitScheduler:
             self.gait, self.pending = g, None
         else:
             self.pending = g
+
+    def put_down(self) -> None:
+        """Every foot down and standing, now (the robot's state is not the plan's: the loop closes on it)."""
+        self.gait, self.pending, self.theta = self._check(gait_named("stand")), None, 0.0
+        for leg in self.legs:
+            leg.contact, leg.last_cycle = True, -math.inf
 
     def swing_progress(self, leg: int) -> float:
         return self.legs[leg].swing_progress(self.time)
