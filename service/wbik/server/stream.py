@@ -105,6 +105,10 @@ class StreamOptions:
     # s: measurements back within this of stopping continue the estimate; after a longer gap (or the first
     # time) the plan is anchored again on the robot where it stands
     estimate_hold: float = 0.5
+    # for simulators: every tick waits for the measurement that answers the previous setpoints (no wall-clock
+    # schedule, no idle, no staleness; setpoints published with blocking congestion control), so that a
+    # simulator over Zenoh in lockstep (`wbik sim --lockstep`) is the same run bit for bit. Never on a robot.
+    lockstep: bool = False
 
     def validate(self) -> None:
         if not (math.isfinite(self.rate) and 1.0 <= self.rate <= 5000.0):
@@ -266,6 +270,7 @@ class StreamService:
         self._open_since = time.monotonic()    # when the measurements last stopped
         self._fallen = ""
         self._resume = False                   # a command asked to leave the fall's safe mode
+        self._new_measurement = threading.Event()  # lockstep: the measurement answering the last setpoints came
         self._lock = threading.Lock()
         self._base: tuple[float, int, BaseCommand] | None = None   # (monotonic receive time, sequence, command)
         self._feet: tuple[float, dict[str, np.ndarray]] | None = None
@@ -286,7 +291,8 @@ class StreamService:
         self._stop = threading.Event()
         self._wake = threading.Event()         # a command or a subscriber arrived: leave idle now
         self._token = None
-        self._pub_joints = session.declare_publisher(self.key_joints)
+        congestion = zenoh.CongestionControl.BLOCK if self.options.lockstep else zenoh.CongestionControl.DROP
+        self._pub_joints = session.declare_publisher(self.key_joints, congestion_control=congestion)
         self._pub_state = session.declare_publisher(self.key_state)
         self._matching = [p.declare_matching_listener(self._on_matching) for p in (self._pub_joints, self._pub_state)]
         self._subscribed = self._pub_joints.matching_status.matching or self._pub_state.matching_status.matching
@@ -356,7 +362,8 @@ class StreamService:
             raise CommandError("no attitude (imu.orientation or base_pose): a measurement without one "
                                "cannot close the loop", seq)
         with self._lock:  # repeated, overtaken and lost ones are counted there, not refused
-            self._intake.offer(m, seq, time.monotonic())
+            if self._intake.offer(m, seq, time.monotonic()) == "new":
+                self._new_measurement.set()
         return msg
 
     def _check_workspace(self, feet: dict[str, np.ndarray], seq: int) -> None:
@@ -432,6 +439,8 @@ class StreamService:
         (the controller fuses it once and propagates it over its age; see WalkingController.tick)."""
         with self._lock:
             meas, age = self._intake.latest, self._intake.age(now)
+        if self.options.lockstep:  # the measurement answers the previous setpoints: it is of this tick
+            return (meas, 0.0) if meas is not None else (None, 0.0)
         fresh = meas is not None and age <= self.options.measurement_timeout
         if meas is not None and not fresh:
             self.measurement_stale += 1
@@ -496,7 +505,16 @@ class StreamService:
         idle_logged_at = -math.inf
         while not self._stop.is_set():
             now = time.monotonic()
-            if self._may_idle(now, last_state):
+            if self.options.lockstep:  # the next tick is due when the measurement answering this one comes
+                if not self._new_measurement.wait(0.1):
+                    self.last_tick_at = time.monotonic()  # waiting for the simulator is no stall
+                    if self.ticks == 0:  # say that the stream is there (its state only: setpoints would step the sim)
+                        self._waiting_state()
+                    continue
+                self._new_measurement.clear()
+                now = time.monotonic()
+                dt, lateness, missed, slot = period, 0.0, 0, period
+            elif self._may_idle(now, last_state):
                 if not self.idle:
                     self.idle = True
                     self._wake.clear()  # set by every command while active: only what comes from now on wakes
@@ -563,6 +581,20 @@ class StreamService:
             prev_q = s.q
             if self._token is None and self.key_alive is not None and not self._stop.is_set():
                 self._token = self._session.liveliness().declare_token(self.key_alive)  # the loop runs: say so
+
+    def _waiting_state(self) -> None:
+        """Lockstep, before the first measurement: the plan's state at rest, published (so clients that wait
+        for the stream, as `wbik walk` does, send their commands before the simulation starts)."""
+        s = self.controller.state()
+        with self._lock:
+            base = self._base
+        seq = base[1] if base is not None and time.monotonic() - base[0] <= self.options.cmd_timeout else 0
+        t = _Tick(s, seq, seq == 0, self.period, self.period, 0.0, 0.0, 0)
+        try:
+            self._pub_state.put(self._state_msg(t, time.time_ns()))
+        except Exception as exc:
+            if not self._stop.is_set():
+                self._tick_fault("publishing the waiting state", exc)
 
     def _idle_key(self, s: WalkingState, seq: int, timed_out: bool) -> tuple:
         """What makes an idle tick worth logging when it differs from the last one logged."""

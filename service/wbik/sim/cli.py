@@ -37,7 +37,8 @@ def add_parser(sub) -> None:
                    help="flat, flat:Z, slope:GX[,GY], stairs:RISE,RUN[,START], bumps[:AMPLITUDE], "
                         "heightfield:IMAGE[,RES,MAX_HEIGHT] (as wbik serve)")
     p.add_argument("--lockstep", action="store_true",
-                   help="advance the physics by each setpoint's tick (deterministic) instead of the wall clock")
+                   help="advance the physics by each setpoint's tick instead of the wall clock; with wbik serve "
+                        "--lockstep a run is the same run bit for bit")
     p.add_argument("--rate", type=float, default=500.0,
                    help="control rate (Hz, default 500, the stream's): measurements per second in real time, tick "
                         "duration in lockstep")

@@ -542,6 +542,10 @@ class WalkingController:
         missed = (planned - self._apex_boost[i]) - peak  # the apex asked for minus the one reached (base frame)
         self._apex_boost[i] = min(max(self._apex_boost[i] + o.apex_learning * missed, 0.0), o.max_apex_boost)
 
+    def state(self) -> WalkingState:
+        """The controller's state now, without a tick (the setpoints of the last one)."""
+        return self._state(self.scheduler.contacts)
+
     @staticmethod
     def _corrected(pose: pin.SE3, dh: float, drp: np.ndarray) -> pin.SE3:
         """The base target raised by ``dh`` and tilted by (roll, pitch) ``drp`` about its own axes."""

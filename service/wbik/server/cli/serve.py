@@ -204,6 +204,9 @@ def stream_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--terrain", default="flat",
                    help="flat, flat:Z, slope:GX[,GY], stairs:RISE,RUN[,START], bumps[:AMPLITUDE], "
                         "heightfield:IMAGE[,RES,MAX_HEIGHT]")
+    g.add_argument("--lockstep", action="store_true",
+                   help="for a simulator (wbik sim --lockstep): each tick waits for the measurement answering the "
+                        "previous setpoints, so a run is the same run bit for bit; never with a real robot")
 
 
 def stream_options(args) -> dict[str, Any]:
@@ -216,7 +219,7 @@ def stream_options(args) -> dict[str, Any]:
     terrain_from_spec(args.terrain)  # fail early on a bad spec
     opts = StreamOptions(rate=args.rate, cmd_timeout=args.cmd_timeout, gait=args.gait, terrain=args.terrain,
                          apex_height=args.apex, stride_duration=args.stride, idle_rate=args.idle_rate,
-                         measurement_timeout=args.measurement_timeout)
+                         measurement_timeout=args.measurement_timeout, lockstep=args.lockstep)
     opts.validate()
     return {"stream": opts}
 
