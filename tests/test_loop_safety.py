@@ -4,6 +4,7 @@ measurements degraded as a network degrades them, commands beyond what a gait ca
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import numpy as np
@@ -148,3 +149,53 @@ def test_commands_beyond_the_gait_are_scaled_into_its_envelope():
     log = Lockstep(ctl, Simulation.for_robot("go1"), link=DEGRADED).run(4.0, BaseCommand(1.0, 0.5, 1.5, gait="trot"))
     assert not log.fell
     assert ctl.command_scale == pytest.approx(k)
+
+
+@pytest.mark.slow
+def test_over_zenoh_a_fall_is_reported_and_a_resume_command_ends_it(router, caplog):
+    """The stream on a simulated Go1 pushed over, in real time over Zenoh: RobotState says FALLEN with
+    the reason, the setpoints only damp, the log says so; a new robot (set upright) stays in safe mode
+    until a BaseCommand with resume, then the loop closes on it again and stands it up."""
+    import logging
+
+    import zenoh
+
+    from helpers import Collector
+    from wbik.server.stream import StreamOptions, StreamService
+    from wbik.server.zenoh_config import ZenohOptions
+    from wbik.sim.node import SimNode
+    from wbik.v1 import stream_pb2
+
+    from wbik_client import protocol as keyexprs
+
+    caplog.set_level(logging.INFO, logger="wbik.stream")
+    serve = zenoh.open(ZenohOptions(mode="peer", connect=[router]).to_config())
+    other = zenoh.open(ZenohOptions(mode="client", connect=[router]).to_config())
+    stream = StreamService(serve, load_robot("go1"), options=StreamOptions(idle_rate=0))
+    try:
+        states = Collector(other, keyexprs.state("go1"), stream_pb2.RobotState)
+        joints = Collector(other, keyexprs.joints("go1"), stream_pb2.JointSetpoints)
+        sim = Simulation.for_robot("go1", pushes=[Push(1.0, (0.0, 600.0, 0.0), 0.1)])
+        with SimNode(sim, other, "go1", rate=500.0):
+            fallen = states.wait(lambda m: m.mode == stream_pb2.LOOP_MODE_FALLEN, 30.0)
+            assert fallen is not None and "tilted" in fallen.fall_reason
+            j = joints.wait(lambda m: m.tick > fallen.tick, 10.0)
+            assert j is not None and not any(j.kp) and not any(j.torques) and min(j.kd) > 0
+        assert "the robot fell" in caplog.text
+        pub = other.declare_publisher(keyexprs.cmd_base("go1"))
+        with SimNode(Simulation.for_robot("go1"), other, "go1", rate=500.0):  # set upright: a new robot
+            time.sleep(1.0)
+            assert states.latest().mode == stream_pb2.LOOP_MODE_FALLEN  # still: nobody said resume
+            pub.put(stream_pb2.BaseCommand(sequence=1, resume=True).SerializeToString())
+            closed = states.wait(lambda m: m.mode == stream_pb2.LOOP_MODE_CLOSED, 10.0)
+            assert closed is not None and not closed.fall_reason
+            # the safe mode only damped the new robot: it sank onto its belly; the plan, anchored on it
+            # there, rises to the standing height and the robot stands up
+            up = states.wait(lambda m: m.mode == stream_pb2.LOOP_MODE_CLOSED and m.base_estimate.position.z > 0.25,
+                             15.0)
+            assert up is not None, states.latest().base_estimate
+        assert "resumed after the fall" in caplog.text
+    finally:
+        stream.close()
+        other.close()
+        serve.close()

@@ -26,7 +26,7 @@ def _ref_vec(v, a) -> None:
 def ref_joints(names, tick: int, s: WalkingState, dq: np.ndarray, dt: float, stamp: int) -> bytes:
     m = stream_pb2.JointSetpoints(tick=tick, joint_names=names, positions=s.joints.tolist(), velocities=dq.tolist(),
                                   dt=dt)
-    if s.motor is not None and s.feedforward_status:
+    if s.motor is not None and (s.feedforward_status or s.fall_reason):
         m.torques.extend(s.motor.tau.tolist())
         m.kp.extend(s.motor.kp.tolist())
         m.kd.extend(s.motor.kd.tolist())

@@ -88,7 +88,7 @@ class TickMessages(Refilled):
         m.positions[:] = s.joints.tolist()
         m.velocities[:] = dq.tolist()
         m.dt = dt
-        if motor is not None and s.feedforward_status:
+        if motor is not None and (s.feedforward_status or s.fall_reason):  # gains meant (the safe mode's kp is 0)
             m.torques[:] = motor.tau.tolist()
             m.kp[:] = motor.kp.tolist()
             m.kd[:] = motor.kd.tolist()

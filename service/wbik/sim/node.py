@@ -7,7 +7,9 @@ holds the liveliness token ``wbik/<ns>/sim/alive`` while it runs. Two modes:
 
 * **real time** (default): a loop at ``rate`` Hz on the monotonic clock advances the physics by
   one period, applies the newest setpoints received (older ones are dropped: the robot only ever
-  acts on the latest) and publishes a measurement each period;
+  acts on the latest) and publishes a measurement each period; after a stall of the loop the
+  physics catches up with the wall clock in one step (the motors holding the last command), so
+  the simulated robot's clock stays the wall clock's, as a real robot's does;
 * **lockstep**: every setpoint, in arrival order, is applied and the physics advances by its tick's
   duration, ``(tick − previous tick)/rate`` (one period for the first, a repeated tick, a restart
   of the tick count, or a gap above 100 ticks), then one measurement is published. The output is a
@@ -115,7 +117,7 @@ class SimStats:
     setpoints: int = 0      # applied
     rejected: int = 0
     published: int = 0      # measurements
-    overruns: int = 0       # real time: periods the loop could not keep
+    overruns: int = 0       # real time: periods the loop missed (their physics ran in one step)
     last_error: str = ""
 
 
@@ -296,17 +298,19 @@ class SimNode:
                 if decoded is not None:
                     self.sim.command(decoded[0])
                     self.stats.setpoints += 1
-            self.sim.step(period)
+            # the physics keeps the wall clock: one period, or all the periods a stall of this loop missed (the
+            # motors hold the last command meanwhile, as a robot's do when its controller is late)
+            behind = int((time.monotonic() - t0) / period) - k
+            steps = max(1, behind)
+            self.stats.overruns += steps - 1
+            self.sim.step(steps * period)
+            k += steps
             self._publish()
             self._show()
-            k += 1
             due = t0 + k * period
             now = time.monotonic()
             if now < due:
                 time.sleep(due - now)
-            elif now - due > 10 * period:  # far behind (a stall): resume from now rather than race to catch up
-                self.stats.overruns += int((now - due) / period)
-                t0, k = now, 0
 
     def _show(self) -> None:
         if self.viewer is not None:

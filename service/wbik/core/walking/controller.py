@@ -45,12 +45,14 @@ from .tracking import StepInfo, TrackingIK, TrackingOptions
 @dataclass
 class FallOptions:
     """When the closed loop declares the robot fallen: the estimated trunk tilted more than ``tilt``
-    from the ground's normal under it, or lower than ``height_share`` of its standing height above
-    that ground, for ``persist`` seconds."""
+    from the ground's normal under it, or lower than ``height_share`` of its planned height above
+    that ground, for ``persist`` seconds. (After the loop closes on a robot lying on its belly, the
+    plan starts at its height and rises at the base limits' rate: it stands up, or is declared fallen
+    when it cannot follow.)"""
 
     enabled: bool = True
     tilt: float = 0.7              # rad (40°): far beyond any commanded attitude (±0.35) or gait's rocking
-    height_share: float = 0.5      # of the standing height (Go1: 0.13 m)
+    height_share: float = 0.5      # of the planned height (standing Go1: 0.14 m)
     persist: float = 0.05          # s
 
 
@@ -481,9 +483,10 @@ class WalkingController:
         gx, gy = self.terrain.gradient(x, y)
         up = est.rotation[:, 2].tolist()  # the trunk's z axis against the ground's normal (−gx, −gy, 1)/n
         tilt = math.acos(max(-1.0, min(1.0, (up[2] - gx * up[0] - gy * up[1]) / math.sqrt(1.0 + gx * gx + gy * gy))))
-        height = float(est.position[2]) - self.terrain.height(x, y)
-        low = f.height_share * self.stand_height
-        why = (f"the trunk is tilted {tilt:.2f} rad from its plan (limit {f.tilt:g})" if tilt > f.tilt else
+        ground = self.terrain.height(x, y)
+        height = float(est.position[2]) - ground
+        low = f.height_share * (float(self.base_target.translation[2]) - ground)  # of the planned height
+        why = (f"the trunk is tilted {tilt:.2f} rad from the ground's normal (limit {f.tilt:g})" if tilt > f.tilt else
                f"the trunk is {height:.3f} m above the ground (limit {low:.3f})" if height < low else "")
         self._fall_time = self._fall_time + dt if why else 0.0
         if why and (self._fall_time >= f.persist or self._anchored_now):  # closing on a fallen robot: at once
