@@ -20,8 +20,10 @@ import socket
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 
+import numpy as np
 import psutil
 import pytest
 import zenoh
@@ -297,3 +299,49 @@ def test_with_the_writer_on_a_thread_of_the_supervisor_every_process_still_logs(
     assert code == 0, serve.output
     topics = {m.topic for m in read_log(log).messages}
     assert {"/wbik/go1/solve/reply", "/wbik/go1/state", "/robot_description", "/tf", "/wbik/go1/log"} <= topics, topics
+
+
+@pytest.mark.slow
+def test_a_restarted_stream_worker_anchors_its_plan_on_the_robot_where_it_stands(tmp_path):
+    """A simulated Go1 walked 1 m closed loop and stands; the stream worker is killed and restarted
+    with a fresh plan at the origin. Its first measurement anchors the plan on the robot: the robot
+    is not pulled back to where the new plan began, and it walks on when told."""
+    from wbik.sim import Simulation
+    from wbik.sim.node import SimNode
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    serve = Serve(endpoint, tmp_path / "serve.mcap")
+    session = _session(endpoint)
+    sim = Simulation.for_robot("go1")
+    try:
+        states = Collector(session, "wbik/go1/state", stream_pb2.RobotState)
+        pub = session.declare_publisher("wbik/go1/cmd/base")
+        with SimNode(sim, session, "go1", rate=500.0):
+            assert states.wait(lambda m: m.mode == stream_pb2.LOOP_MODE_CLOSED, 30.0)
+            seq = 0
+            for vx, seconds in ((0.3, 3.5), (0.0, 1.5)):
+                t_end = time.monotonic() + seconds
+                while time.monotonic() < t_end:
+                    seq += 1
+                    pub.put(stream_pb2.BaseCommand(sequence=seq, vx=vx, gait="trot").SerializeToString())
+                    time.sleep(0.05)
+            x_before = sim.truth().base_position[0]
+            assert x_before > 0.5
+            first = serve.worker("stream")
+            os.kill(first.pid, signal.SIGKILL)
+            n = states.count()
+            assert wait_until(lambda: states.count() > n and states.latest().tick < 500, RESTART), "no restart"
+            assert states.wait(lambda m: m.mode == stream_pb2.LOOP_MODE_CLOSED, 30.0), "the new loop never closed"
+            time.sleep(1.0)
+            truth = sim.truth()
+            assert abs(truth.base_position[0] - x_before) < 0.05, "pulled toward the new plan's origin"
+            assert truth.base_position[2] > 0.2 and np.abs(truth.rpy[:2]).max() < 0.1
+            t_end = time.monotonic() + 2.5
+            while time.monotonic() < t_end:
+                seq += 1
+                pub.put(stream_pb2.BaseCommand(sequence=seq, vx=0.3, gait="trot").SerializeToString())
+                time.sleep(0.05)
+            assert sim.truth().base_position[0] - x_before > 0.3, "did not walk on"
+    finally:
+        session.close()
+        serve.stop()
