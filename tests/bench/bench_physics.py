@@ -11,10 +11,13 @@ Lockstep as the node runs it: per 2 ms control tick one ``command`` and one ``st
 - MuJoCo Menagerie's Go1 (its own servos, soft feet, elliptic cones) as the anchor: a model made by
   others for the same robot, in the same run.
 
-Then the walking controller in physics (``walking_rows``): 15 closed-loop lockstep runs on both Go1
-models, judged on the velocity achieved over the last 5 s; a straight walk on the URDF's model on
-flat ground is also judged on its sideways drift, as the median over its start and four starts set
-down 1–10 nm higher (single runs are a draw: nanometres at the first touch-down change the path).
+Then the walking controller in physics (``walking_rows``), the deterministic reference of
+bench_physics_wire.py: closed-loop lockstep runs of the Go1's envelope (trot at vx 0.3, 0.5, 0.8 m/s, vy 0.2
+and 0.3, ωz 1.0 rad/s, walk at vx 0.2) on both Go1 models, with ideal and with degraded measurements
+(:data:`DEGRADED`, in simulated time), on a slope and on bumps, judged on the velocity achieved over the last
+5 s; straight walks on flat ground (forward on the URDF's model, sideways at 0.2 m/s on both) are also
+judged on their sideways drift, as the median over their start and four starts set down 1–10 nm higher
+(single runs are a draw: nanometres at the first touch-down change the path).
 
 Speed = simulated time / CPU time of this thread (what one core achieves; time the machine spends
 elsewhere does not count); the wall-clock figure of the target row is printed next to it.
@@ -99,18 +102,24 @@ def run(args) -> list[dict]:
 WALKS = [
     ("trot vx 0.3 m/s", "own", "flat", "trot", (0.3, 0.0, 0.0), 8.0, 0.10),
     ("trot vx 0.5 m/s", "own", "flat", "trot", (0.5, 0.0, 0.0), 8.0, 0.10),
+    ("trot vx 0.8 m/s", "own", "flat", "trot", (0.8, 0.0, 0.0), 8.0, 0.10),
+    ("trot vy 0.3 m/s", "own", "flat", "trot", (0.0, 0.3, 0.0), 8.0, 0.10),
     ("trot vy 0.2 m/s", "own", "flat", "trot", (0.0, 0.2, 0.0), 8.0, 0.10),
-    ("trot wz 0.5 rad/s", "own", "flat", "trot", (0.0, 0.0, 0.5), 8.0, 0.10),
+    ("trot wz 1.0 rad/s", "own", "flat", "trot", (0.0, 0.0, 1.0), 8.0, 0.10),
     ("walk vx 0.2 m/s", "own", "flat", "walk", (0.2, 0.0, 0.0), 8.0, 0.10),
     ("trot vx 0.3 m/s", "menagerie", "flat", "trot", (0.3, 0.0, 0.0), 8.0, 0.15),
     ("trot vx 0.5 m/s", "menagerie", "flat", "trot", (0.5, 0.0, 0.0), 8.0, 0.15),
+    ("trot vx 0.8 m/s", "menagerie", "flat", "trot", (0.8, 0.0, 0.0), 8.0, 0.15),
+    ("trot vy 0.3 m/s", "menagerie", "flat", "trot", (0.0, 0.3, 0.0), 8.0, 0.15),
     ("trot vy 0.2 m/s", "menagerie", "flat", "trot", (0.0, 0.2, 0.0), 8.0, 0.15),
-    ("trot wz 0.5 rad/s", "menagerie", "flat", "trot", (0.0, 0.0, 0.5), 8.0, 0.15),
+    ("trot wz 1.0 rad/s", "menagerie", "flat", "trot", (0.0, 0.0, 1.0), 8.0, 0.15),
     ("walk vx 0.2 m/s", "menagerie", "flat", "walk", (0.2, 0.0, 0.0), 8.0, 0.15),
     ("trot vx 0.3 m/s, 10° slope", "own", "slope:0.1763", "trot", (0.3, 0.0, 0.0), 8.0, 0.20),
     ("trot vx 0.3 m/s, 4 cm bumps", "own", "bumps:0.04", "trot", (0.3, 0.0, 0.0), 8.0, 0.20),
 ]
 DRIFT_PER_5M = 0.05   # m
+#: what the bench calls degraded measurements: every one 5 ± 2 ms late, 20 % repeated, 1 % lost
+DEGRADED = {"latency": 0.005, "jitter": 0.002, "repeat": 0.2, "drop": 0.01}
 START_OFFSETS = (1e-9, 2e-9, 5e-9, 1e-8)  # m: the other starts of a judged drift (the robot set down higher)
 PUSH = (2.0, 0.0, 30.0, 0.0, 0.1)  # at t = 2 s, 30 N along +y for 0.1 s
 PUSH_RECOVERY = 2.0   # s
@@ -129,12 +138,15 @@ def _simulation(model: str, terrain: str):
     return Simulation.for_robot("go1", terrain)
 
 
-def walk(spec, closed_loop: bool = True, motors: str = "pd", push=None, start_dz: float = 0.0):
+def walk(spec, closed_loop: bool = True, motors: str = "pd", push=None, start_dz: float = 0.0,
+         degraded: bool = False):
     """One scenario in lockstep: returns the log's summary (and its velocity trace for the plot).
-    ``start_dz``: the robot set down that much higher (m), a perturbation of the start."""
+    ``start_dz``: the robot set down that much higher (m), a perturbation of the start; ``degraded``:
+    the measurements through :data:`DEGRADED` (in simulated time, still deterministic)."""
     from wbik.core import load_robot
     from wbik.core.walking import BaseCommand, WalkingController, WalkingOptions, terrain_from_spec
     from wbik.sim import Push
+    from wbik.sim.link import LinkOptions
     from wbik.sim.lockstep import Lockstep
 
     name, model, terrain, gait, (vx, vy, wz), seconds, tol = spec
@@ -145,7 +157,7 @@ def walk(spec, closed_loop: bool = True, motors: str = "pd", push=None, start_dz
         ctl.set_gait(gait)
         t, fx, fy, fz, d = push
         sim.add_push(Push(t, (fx, fy, fz), d))
-    run = Lockstep(ctl, sim, closed_loop=closed_loop, motors=motors)
+    run = Lockstep(ctl, sim, closed_loop=closed_loop, motors=motors, link=LinkOptions(**DEGRADED) if degraded else None)
     if start_dz:
         q = ctl.q.copy()
         q[2] += start_dz
@@ -188,32 +200,35 @@ def walking_rows(args) -> list[dict]:
     from concurrent.futures import ProcessPoolExecutor
 
     rows = []
-    jobs = [(s, True, "pd", None) for s in WALKS]
-    jobs += [(WALKS[0], False, "position", None),
-             (WALKS[5][:1] + ("menagerie_servo",) + WALKS[5][2:], False, "position", None)]
+    # (spec, closed loop, motors, push, start raised by (m), degraded measurements)
+    jobs = [(s, True, "pd", None, 0.0, False) for s in WALKS]
+    jobs += [(s, True, "pd", None, 0.0, True) for s in WALKS if s[2] == "flat"]
+    trot_m = next(s for s in WALKS if s[1] == "menagerie" and s[0] == "trot vx 0.3 m/s")
+    jobs += [(WALKS[0], False, "position", None, 0.0, False),
+             (trot_m[:1] + ("menagerie_servo",) + trot_m[2:], False, "position", None, 0.0, False)]
     push_spec = ("trot in place, 30 N lateral push 0.1 s", "own", "flat", "trot", (0.0, 0.0, 0.0), 6.0, 0.0)
-    jobs.append((push_spec, True, "pd", PUSH))
+    jobs.append((push_spec, True, "pd", PUSH, 0.0, False))
     if args.quick:
         jobs = [j for j in jobs if j[0][1] == "own" and j[0][0].startswith("trot vx 0.3")] + [jobs[-1]]
     # The drift of a straight walk is judged on several starts: nanometres of difference in where the feet
     # first touch the ground send the trot along another path (0.002–0.085 m per 5 m at vx 0.5).
     offsets = START_OFFSETS[:2] if args.quick else START_OFFSETS
-    starts = [(s, dz) for s, closed, _m, push in jobs if closed and push is None and _judged_drift(s)
+    starts = [(s, dz, deg) for s, closed, _m, push, _dz, deg in jobs if closed and push is None and _judged_drift(s)
               for dz in offsets]
     nm = ", ".join(f"{dz * 1e9:g}" for dz in offsets)
     args.progress(f"walking in physics: {len(jobs) + len(starts)} lockstep runs on 2 processes "
                   f"({len(starts)} of them from starts raised by {nm} nm)")
     with ProcessPoolExecutor(max_workers=2) as pool:
-        results = list(pool.map(_walk_job, jobs + [(s, True, "pd", None, dz) for s, dz in starts]))
+        results = list(pool.map(_walk_job, jobs + [(s, True, "pd", None, dz, deg) for s, dz, deg in starts]))
     results, perturbed = results[:len(jobs)], results[len(jobs):]
-    drifts: dict[str, list[float]] = {}
-    for (s, _dz), r in zip(starts, perturbed):
-        drifts.setdefault(s[0], []).append(r["drift_per_5m"] if r["fell"] is None else float("inf"))
+    drifts: dict[tuple[str, str, bool], list[float]] = {}
+    for (s, _dz, deg), r in zip(starts, perturbed):
+        drifts.setdefault((s[0], s[1], deg), []).append(r["drift_per_5m"] if r["fell"] is None else float("inf"))
     traces = []
-    for (spec, closed, _motors, push), r in zip(jobs, results):
+    for (spec, closed, _motors, push, _dz, degraded), r in zip(jobs, results):
         name, model, *_ = spec
         tol = spec[6]
-        label = f"{name}, {_MODEL_NAMES[model]}"
+        label = f"{name}, {_MODEL_NAMES[model]}" + (", degraded measurements" if degraded else "")
         if push is not None:
             ok = r["fell"] is None and r["offset_after"] <= BACK_ON_PLAN
             rows.append({"section": "physics",
@@ -241,7 +256,7 @@ def walking_rows(args) -> list[dict]:
         ok = abs(err) <= tol
         straight = bool(cmd[0] or cmd[1]) and not cmd[2]
         judged_drift = _judged_drift(spec)
-        all_drifts = [r["drift_per_5m"], *drifts.get(name, [])] if judged_drift else []
+        all_drifts = [r["drift_per_5m"], *drifts.get((name, model, degraded), [])] if judged_drift else []
         if judged_drift:
             yaw_ok = abs(r["achieved"][2]) <= 0.1 * max(abs(cmd[0]), abs(cmd[1]))  # rad/s against m/s: "little turning"
             ok = ok and float(np.median(all_drifts)) <= DRIFT_PER_5M and yaw_ok
@@ -285,9 +300,12 @@ def _walk_job(job):
 
 
 def _judged_drift(spec) -> bool:
-    """A straight walk on the URDF's model on flat ground: its sideways drift is a target."""
-    _name, model, terrain, _gait, (vx, vy, wz), *_ = spec
-    return model == "own" and terrain == "flat" and bool(vx or vy) and not wz
+    """A straight walk on flat ground: its sideways drift is a target (forward on the URDF's model; sideways at
+    0.2 m/s on both)."""
+    name, model, terrain, _gait, (vx, vy, wz), *_ = spec
+    if terrain != "flat" or wz or not (vx or vy):
+        return False
+    return model == "own" or name == "trot vy 0.2 m/s"
 
 
 def _plot(path: Path, traces) -> None:
