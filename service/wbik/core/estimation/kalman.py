@@ -31,10 +31,6 @@ Observability: v and the base height are observable from the legs (and the terra
 horizontal position is not — p_xy and the feet drift together, as a random walk whose covariance
 the filter reports.
 
-Predict and update run in the compiled kernel (``wbik/core/kernel/kalman.c``) when it is built, in
-one call each instead of some fifteen numpy calls; ``native=False`` (or ``WBIK_KERNEL=0``) takes the
-numpy path below. The prediction is the same to the bit; the update's fused leg velocity and its
-products with the gain agree to rounding (tests/test_kalman_kernel.py).
 """
 
 from __future__ import annotations
@@ -43,8 +39,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import lapack
-
-from .. import kernel
 
 
 @dataclass
@@ -75,8 +69,7 @@ MIN_TRUST = 1e-3
 
 
 class LegKalmanFilter:
-    def __init__(self, n_feet: int, noise: KalmanNoise | None = None, *, native: bool = True):
-        self._k = kernel.kalman if native else None  # the compiled predict/update, or None: numpy
+    def __init__(self, n_feet: int, noise: KalmanNoise | None = None):
         self.noise = noise or KalmanNoise()
         self.noise.validate()
         nz = self.noise
@@ -110,8 +103,6 @@ class LegKalmanFilter:
         self._r[:3 * n] = nz.kinematics ** 2
         self._r[self._o_ep:self._o_ep + 3] = nz.external_position ** 2
         self._r[self._o_ev:self._o_ev + 3] = nz.external_velocity ** 2
-        # the variances fixed here, as the kernel takes them: kinematics, external position and velocity
-        self._var_fixed = (nz.kinematics ** 2, nz.external_position ** 2, nz.external_velocity ** 2)
         self._rows_feet = np.arange(3 * n)
         self._rows_vel = self._o_vel + np.arange(3)
         self._rows_ep = self._o_ep + np.arange(3)
@@ -161,15 +152,9 @@ class LegKalmanFilter:
             q[3:6] = sa * sa * dt
             q[6:] = (n.foot_stance ** 2 + n.foot_swing ** 2) * dt
             self._q_base, self._q_key = q.copy(), key
-        # in float64 on both paths (a float32 trust would round the numpy path's products to float32);
-        # the kernel reads C-contiguous arrays only, so any other layout is copied
-        trust = np.ascontiguousarray(trust, dtype=float)
+        trust = np.asarray(trust, dtype=float)  # (a float32 trust would round the products to float32)
         if acceleration is not None:
-            acceleration = np.ascontiguousarray(acceleration, dtype=float)
-        if self._k is not None:
-            self._k.predict(x, P, dt, acceleration, self._q_base, n.foot_swing ** 2 * dt, trust)
-            return
-        if acceleration is not None:
+            acceleration = np.asarray(acceleration, dtype=float)
             x[0:3] += x[3:6] * dt + (0.5 * dt * dt) * acceleration
             x[3:6] += acceleration * dt
         else:
@@ -190,22 +175,9 @@ class LegKalmanFilter:
         stance feet's ground heights (NaN: no height row for that foot).
         """
         nz, z, r, n = self.noise, self._z, self._r, self.n_feet
-        arr = np.ascontiguousarray  # float64 and C-contiguous on both paths, as in predict
+        arr = np.asarray  # float64, as in predict
         rel_feet, leg_velocity = arr(rel_feet, dtype=float), arr(leg_velocity, dtype=float)
         trust, heights = arr(trust, dtype=float), arr(heights, dtype=float)
-        if external_position is not None:
-            external_position = arr(external_position, dtype=float)
-        if external_velocity is not None:
-            external_velocity = arr(external_velocity, dtype=float)
-        if self._k is not None:  # the same rows, stacked and solved in one call
-            var_r, var_ep, var_ev = self._var_fixed
-            info = self._k.update(self.x, self.P, rel_feet, leg_velocity, trust, heights,
-                                  external_position, external_velocity,
-                                  var_r, nz.leg_velocity ** 2, nz.foot_height ** 2, var_ep, var_ev, MIN_TRUST)
-            if info != 0:
-                raise np.linalg.LinAlgError(
-                    f"estimator innovation covariance is not positive definite (lapack info {info})")
-            return
         tr = trust.tolist()
         hs = heights.tolist()
         stance = tuple(i for i in range(n) if tr[i] > MIN_TRUST)
@@ -238,7 +210,7 @@ class LegKalmanFilter:
         if key[3]:
             z[self._o_ev:self._o_ev + 3] = external_velocity
         P = self.P
-        # ndarray.dot rather than @: numpy's matmul costs 2–3× more on matrices this small (measured)
+        # ndarray.dot rather than @: numpy's matmul has more overhead on matrices this small
         HP = H.dot(P)
         S = HP.dot(H.T)
         S.flat[::len(rows) + 1] += r[rows]

@@ -6,9 +6,6 @@ solve of the unconstrained step, each one call from Python. It computes what the
 (the frame rows to the bit; M and the step to rounding, M being summed in another order), so a
 builder uses it when it is built and falls back to numpy when it is not: ``AVAILABLE`` says which,
 ``WHY_NOT`` why not. ``WBIK_KERNEL=0`` in the environment switches it off.
-
-``kalman`` is the compiled predict and update of the base estimator's Kalman filter (``kalman.c``),
-or None when it is not built or switched off (then ``LegKalmanFilter`` takes its numpy path).
 """
 
 from __future__ import annotations
@@ -33,13 +30,6 @@ else:
         WHY_NOT = ""
 
 AVAILABLE = _step is not None
-
-kalman: Any = None
-if _step is not None:
-    try:
-        from . import _kalman as kalman  # type: ignore[attr-defined, no-redef, unused-ignore]
-    except ImportError as exc:
-        kalman, WHY_NOT = None, f"the compiled Kalman kernel is not built ({exc}); run `make .venv/.installed`"
 
 # (translation, target, support columns, J rows, e rows, gain (1), feedforward (6), feedforward rows (1))
 FrameSegment = tuple[np.ndarray, np.ndarray, list[int], np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]

@@ -461,9 +461,6 @@ def cmd_serve(args) -> int:
     if not kernel.AVAILABLE:
         print(f"wbik: warning: {kernel.WHY_NOT}; the IK step takes its numpy path (the same answers to rounding, "
               "about twice as slow)", flush=True)
-    elif kernel.kalman is None:
-        print(f"wbik: warning: {kernel.WHY_NOT}; the base estimator's filter takes its numpy path (the same "
-              "answers to rounding, slower)", flush=True)
     if stream_off:
         print(stream_off, flush=True)
     if opts.stream is not None:
