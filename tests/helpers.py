@@ -1,4 +1,4 @@
-"""Small helpers shared by the integration tests (subscribers that collect, polling with a deadline)."""
+"""Small helpers shared by the tests (subscribers that collect, polling with a deadline, the QP written out)."""
 
 from __future__ import annotations
 
@@ -66,6 +66,55 @@ def method_step(method, config, tasks, limits, options=None):
     solver = IKSolver(config.robot, tasks, limits, method=method, damping=options.damping, backend=options.backend)
     solver.options = options
     return solver.direction(config.q)
+
+
+def written_out_qp(config, tasks, limits, damping):
+    """The QP from its definition, task by task, from each task's own error, Jacobian and current
+    values: P = Σ JᵀW²J + λI, c = −Σ JᵀW²e* with e* = gain·e + feedforward, hard rows, limits."""
+    import numpy as np
+
+    from wbik.core.qp import QP
+
+    nv = config.robot.nv
+    P, c = damping * np.eye(nv), np.zeros(nv)
+    A, b = [], []
+    for t in tasks:
+        J, e = np.asarray(t.jacobian(config)), np.array(t.error(config), dtype=float)
+        e = t.gain * e
+        if t.feedforward is not None:
+            e[: len(t.feedforward)] += t.feedforward
+        if t.hard:
+            A.append(J)
+            b.append(e)
+            continue
+        w2 = np.broadcast_to(t.weight, e.shape) ** 2
+        P += J.T @ (w2[:, None] * J)
+        c -= J.T @ (w2 * e)
+    lb, ub = np.full(nv, -np.inf), np.full(nv, np.inf)
+    G, h = [], []
+    for lim in limits:
+        lower, upper = lim.bounds(config)
+        lb, ub = np.maximum(lb, lower), np.minimum(ub, upper)
+        rows = lim.inequality(config)
+        if rows is not None:
+            G.append(rows[0])
+            h.append(rows[1])
+    return QP(P, c, np.vstack(A) if A else None, np.concatenate(b) if b else None, lb, ub,
+              np.vstack(G) if G else None, np.concatenate(h) if h else None)
+
+
+def assert_same_qp(got, ref):
+    """P and c to 1e-12 of their scale, the box exactly, the rows to 1e-12."""
+    import numpy as np
+
+    scale = np.abs(ref.P).max()
+    assert np.allclose(got.P, ref.P, rtol=0, atol=1e-12 * scale)
+    assert np.allclose(got.c, ref.c, rtol=0, atol=1e-12 * max(1.0, np.abs(ref.c).max()))
+    assert np.array_equal(got.lb, ref.lb) and np.array_equal(got.ub, ref.ub)
+    for a, r in ((got.A, ref.A), (got.b, ref.b), (got.G, ref.G), (got.h, ref.h)):
+        assert (a is None) == (r is None)
+        if a is not None:
+            assert np.allclose(a, r, rtol=0, atol=1e-12)
 
 
 def cost_of(robot, tasks):

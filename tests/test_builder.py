@@ -7,9 +7,9 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from helpers import assert_same_qp, written_out_qp
 from wbik.core import Configuration, IKSolver, QPBuilder, QPError, kkt_residual, load_robot
 from wbik.core.limits import ComSupportPolygonLimit, JointPositionLimit, JointVelocityLimit
-from wbik.core.qp import QP
 from wbik.core.solve_ik import build_qp, solve_ik, solve_qp
 from wbik.core.tasks import BasePoseTask, ComTask, FrameOrientationTask, FramePositionTask, PostureTask
 
@@ -46,45 +46,6 @@ def random_configs(robot, n, seed, margin=0.0):
     return out
 
 
-def written_out_qp(config, tasks, limits, damping) -> QP:
-    """The QP from its definition, task by task: P = Σ JᵀW²J + λI, c = −Σ JᵀW²e*, hard rows, limits."""
-    nv = config.robot.nv
-    P, c = damping * np.eye(nv), np.zeros(nv)
-    A, b = [], []
-    for t in tasks:
-        J, e = np.asarray(t.jacobian(config)), np.asarray(t.error(config))
-        e = t.gain * e + (t.feedforward if t.feedforward is not None else 0.0)
-        if t.hard:
-            A.append(J)
-            b.append(e)
-            continue
-        w2 = np.broadcast_to(t.weight, e.shape) ** 2
-        P += J.T @ (w2[:, None] * J)
-        c -= J.T @ (w2 * e)
-    lb, ub = np.full(nv, -np.inf), np.full(nv, np.inf)
-    G, h = [], []
-    for lim in limits:
-        lower, upper = lim.bounds(config)
-        lb, ub = np.maximum(lb, lower), np.minimum(ub, upper)
-        rows = lim.inequality(config)
-        if rows is not None:
-            G.append(rows[0])
-            h.append(rows[1])
-    return QP(P, c, np.vstack(A) if A else None, np.concatenate(b) if b else None, lb, ub,
-              np.vstack(G) if G else None, np.concatenate(h) if h else None)
-
-
-def assert_same_qp(got: QP, ref: QP):
-    scale = np.abs(ref.P).max()
-    assert np.allclose(got.P, ref.P, rtol=0, atol=1e-12 * scale)
-    assert np.allclose(got.c, ref.c, rtol=0, atol=1e-12 * max(1.0, np.abs(ref.c).max()))
-    assert np.array_equal(got.lb, ref.lb) and np.array_equal(got.ub, ref.ub)
-    for a, r in ((got.A, ref.A), (got.b, ref.b), (got.G, ref.G), (got.h, ref.h)):
-        assert (a is None) == (r is None)
-        if a is not None:
-            assert np.allclose(a, r, rtol=0, atol=1e-12)
-
-
 def test_builder_equals_the_written_out_qp(go1):
     """P, c, lb, ub of the builder equal the QP written out task by task, at random configurations,
     with an orientation task, a CoM task, velocity limits and a hard task among them."""
@@ -114,7 +75,7 @@ def test_gain_and_feedforward_shape_the_asked_change(go1):
         t.feedforward = np.linspace(-0.01, 0.01, t.dim)
     tasks[1].hard = True
     limits = [JointPositionLimit(go1)]
-    got = build_qp(stand, tasks, limits, 1e-6, shaping=True)
+    got = build_qp(stand, tasks, limits, 1e-6)
     assert_same_qp(got, written_out_qp(stand, tasks, limits, 1e-6))
 
 

@@ -1,10 +1,12 @@
 """The compiled kernel of the IK step against the numpy path it replaces, on every robot.
 
-The kernel (wbik/core/kernel/step.c) fills the frame and posture rows, forms M = (w·Je)ᵀ(w·Je),
-computes the joint-limit box and solves the unconstrained step; ``refine_box`` refines an
-iterative backend's answer on a box-only QP. Each is compared here with the numpy form that a
-builder made with ``native=False`` (and refine's ``native=False``) runs: the rows and the box to
-the bit, M and the step to rounding.
+The kernel (wbik/core/kernel/step.c) fills the frame and posture rows with their shaping and
+weights, forms M = (w·Je)ᵀ(w·Je), computes the joint-limit box and solves the unconstrained step;
+``refine_box`` refines an iterative backend's answer on a box-only QP. Each is compared here with
+the numpy form that a builder made with ``native=False`` (and refine's ``native=False``) runs: the
+rows and the box to the bit, M and the step to rounding. These tests are of the kernel itself: they
+skip where it is switched off (``WBIK_KERNEL=0``, the suite's second pass), and the first one fails
+where it should be built and is not.
 """
 
 from __future__ import annotations
@@ -17,17 +19,40 @@ from hypothesis import given, settings, strategies as st
 from wbik.core import Configuration, IKSolver, QPBuilder, kernel, load_robot
 from wbik.core.backends.daqp_backend import DaqpBackend
 from wbik.core.backends.refine import refine
+from wbik.core.kernel import _signature
 from wbik.core.limits import JointPositionLimit, JointVelocityLimit
 from wbik.core.qp import QP, QPError
 from wbik.core.robot import robot_names
 from wbik.core.tasks import BasePoseTask, ComTask, FramePoseTask, FramePositionTask, PostureTask
-from wbik.core.tasks.frame_rows import FrameTargets
+
+needs_kernel = pytest.mark.skipif(not kernel.AVAILABLE, reason=f"no compiled kernel: {kernel.WHY_NOT}")
 
 
+@pytest.mark.skipif(kernel.SWITCHED_OFF, reason="the compiled kernel is switched off (WBIK_KERNEL=0)")
 def test_the_kernel_is_built():
     """`make test` runs on the built package: a kernel that failed to compile must not pass unseen."""
     assert kernel.AVAILABLE, kernel.WHY_NOT
     assert kernel.WHY_NOT == ""
+
+
+def test_available_and_why_not_agree():
+    """WHY_NOT is empty exactly when the kernel is available; switched off, it says so."""
+    assert kernel.AVAILABLE == (kernel.WHY_NOT == "")
+    if kernel.SWITCHED_OFF:
+        assert not kernel.AVAILABLE and "WBIK_KERNEL=0" in kernel.WHY_NOT
+
+
+def test_lapack_signature_check_reads_cythons_names_for_double():
+    """The dposv capsule's name is its C signature with Cython's name for scipy's ``double``:
+    read as double, whatever module path Cython mangled into it; any other signature is refused."""
+    want = "void (char *, int *, int *, double *, int *, double *, int *, int *)"
+    for mangled in ("__pyx_t_5scipy_6linalg_13cython_lapack_d", "__pyx_t_5scipy_6linalg_14_cython_lapack_d",
+                    "double"):
+        name = f"void (char *, int *, int *, {mangled} *, int *, {mangled} *, int *, int *)"
+        assert _signature(name.encode()) == want
+    assert _signature(b"void (char *, int *, int *, float *, int *, float *, int *, int *)") != want
+    assert _signature(b"void (char *, int *, int *, __pyx_t_5scipy_6linalg_13cython_lapack_s *, int *, "
+                      b"__pyx_t_5scipy_6linalg_13cython_lapack_s *, int *, int *)") != want
 
 
 def _tasks(robot, rng):
@@ -63,6 +88,18 @@ def _pair(robot, tasks, limits, damping=1e-6):
     return native, numpy
 
 
+def _same_fill(a, b, ca, cb=None):
+    """Fill both builders (at one configuration) and compare: rows, weights to the bit, M to rounding."""
+    a.fill(ca)
+    b.fill(cb or ca)
+    np.testing.assert_array_equal(a.stacked, b.stacked)   # Jacobians and shaped errors: to the bit
+    np.testing.assert_array_equal(a.w, b.w)
+    np.testing.assert_array_equal(a.weighted, b.weighted)
+    assert np.abs(a.gram - b.gram).max() <= 1e-14 * np.abs(b.gram).max()  # summed in another order
+    np.testing.assert_array_equal(a.gram, a.gram.T)
+
+
+@needs_kernel
 @pytest.mark.parametrize("name", robot_names())
 def test_rows_box_and_step_equal_the_numpy_path(name):
     robot = load_robot(name)
@@ -75,14 +112,8 @@ def test_rows_box_and_step_equal_the_numpy_path(name):
     for q in [robot.q_stand.copy(), *_configs(robot, rng, 12)]:
         ca.update(q)
         cb.update(q)
-        a.fill(ca)
-        b.fill(cb)
+        _same_fill(a, b, ca, cb)
         assert a._kernel is not None and b._kernel is None
-        np.testing.assert_array_equal(a.Je, b.Je)        # Jacobians and errors: to the bit
-        np.testing.assert_array_equal(a.WJe, b.WJe)
-        scale = np.abs(b.M).max()
-        assert np.abs(a.M - b.M).max() <= 1e-14 * scale  # summed in another order
-        np.testing.assert_array_equal(a.M, a.M.T)
         a.fill_constraints(ca)
         b.fill_constraints(cb)
         np.testing.assert_array_equal(a.lb, b.lb)
@@ -95,27 +126,57 @@ def test_rows_box_and_step_equal_the_numpy_path(name):
     assert agree >= 1  # the standing pose's step is admitted: the comparison of steps ran
 
 
-def test_gains_and_feedforward_are_applied_between_the_rows_and_the_product():
-    robot = load_robot("go1")
-    rng = np.random.default_rng(3)
+@needs_kernel
+@pytest.mark.parametrize("name", robot_names())
+def test_shaped_and_weighted_rows_equal_the_numpy_path(name):
+    """Gains on every task (posture included), a 3-row feedforward on position tasks, a 3- and a
+    6-row one on pose tasks, none on some, per-row weights, a task switched off: the kernel's rows
+    are the numpy path's to the bit, fill after fill, as the tasks change between fills."""
+    robot = load_robot(name)
+    rng = np.random.default_rng(11)
     tasks = _tasks(robot, rng)
-    for t in tasks[:3]:  # three of the feet's position tasks
-        assert isinstance(t, FramePositionTask)
-        t.gain = 0.4
-        t.feedforward = rng.normal(0, 0.01, 3)
+    frames = [t for t in tasks if isinstance(t, (FramePositionTask, FramePoseTask))]
+    posture = tasks[-1]
     a, b = _pair(robot, tasks, [JointPositionLimit(robot)])
-    a.shaping(True)
-    b.shaping(True)
-    c = Configuration(robot, _configs(robot, rng, 1)[0])
-    a.fill(c)
-    b.fill(c)
-    np.testing.assert_array_equal(a.Je, b.Je)
-    assert np.abs(a.M - b.M).max() <= 1e-14 * np.abs(b.M).max()
-    a.shaping(False)
-    a.fill(c)
-    assert not np.array_equal(a.Je, b.Je)  # the gains did change the rows
+    ca, cb = Configuration(robot, robot.q_stand), Configuration(robot, robot.q_stand)
+    for k, q in enumerate(_configs(robot, rng, 8)):
+        for i, t in enumerate(frames):
+            t.gain = [1.0, 0.25, 0.5, 1.0][(i + k) % 4]
+            rows = [None, 3, t.dim][(i + k) % 3]
+            t.feedforward = None if rows is None else rng.normal(0, 0.01, rows)
+            t.weight = rng.random(t.dim) if k % 2 else 2.0
+        posture.gain = [1.0, 0.5][k % 2]
+        posture.feedforward = None if k % 3 else rng.normal(0, 0.01, posture.dim)
+        for x in (a, b):
+            x.set_enabled(frames[1], k % 4 != 1)
+        ca.update(q)
+        cb.update(q)
+        _same_fill(a, b, ca, cb)
+    frames[0].feedforward[0] += 0.5  # written in place: both read it at the next fill
+    frames[0].weight[0] = 3.0
+    _same_fill(a, b, ca, cb)
 
 
+@needs_kernel
+def test_gains_feedforward_and_weights_change_the_kernels_rows():
+    """Each of a task's changeable arrays reaches the kernel's rows at the next fill."""
+    robot = load_robot("go1")
+    tasks = _tasks(robot, np.random.default_rng(3))
+    foot, posture = tasks[0], tasks[-1]
+    a = QPBuilder(robot, tasks, [JointPositionLimit(robot)])
+    c = Configuration(robot, _configs(robot, np.random.default_rng(4), 1)[0])
+    a.fill(c)
+    before = a.stacked.copy(), a.w.copy()
+    for change in (lambda: setattr(foot, "gain", 0.4), lambda: setattr(foot, "feedforward", [0.01, 0.0, 0.0]),
+                   lambda: setattr(posture, "gain", 0.5), lambda: setattr(posture, "feedforward", np.ones(12)),
+                   lambda: foot.weight.__setitem__(slice(None), 4.0), lambda: posture.weight.fill(0.5)):
+        change()
+        a.fill(c)
+        assert not (np.array_equal(a.stacked, before[0]) and np.array_equal(a.w, before[1]))
+        before = a.stacked.copy(), a.w.copy()
+
+
+@needs_kernel
 def test_targets_and_posture_references_moved_in_place_reach_the_kernel():
     robot = load_robot("go1")
     rng = np.random.default_rng(5)
@@ -125,9 +186,9 @@ def test_targets_and_posture_references_moved_in_place_reach_the_kernel():
     numpy.builder.native = False
     q = robot.q_stand.copy()
     first = native.step(q).dq
-    tasks[0].target = tasks[0].target + np.array([0.0, 0.0, 0.01])
+    tasks[0].target[2] += 0.01
     posture = next(t for t in tasks if isinstance(t, PostureTask))
-    posture.ref = posture.ref + 0.05
+    posture.ref += 0.05
     a, b = native.step(q), numpy.step(q)
     assert np.abs(a.dq - first).max() > 1e-4
     assert np.abs(a.dq - b.dq).max() <= 1e-10 * (1.0 + np.abs(b.dq).max())
@@ -135,6 +196,7 @@ def test_targets_and_posture_references_moved_in_place_reach_the_kernel():
         posture.ref = np.zeros(3)
 
 
+@needs_kernel
 def test_a_builder_filled_from_another_configuration_follows_its_data():
     robot = load_robot("go1")
     rng = np.random.default_rng(9)
@@ -142,12 +204,11 @@ def test_a_builder_filled_from_another_configuration_follows_its_data():
     a, b = _pair(robot, tasks, [JointPositionLimit(robot)])
     for q in _configs(robot, rng, 3):
         c = Configuration(robot, q)  # a new Data each time
-        a.fill(c)
-        b.fill(c)
-        np.testing.assert_array_equal(a.Je, b.Je)
+        _same_fill(a, b, c)
         assert a._kernel is not None and a._kernel.data is c.data
 
 
+@needs_kernel
 def test_the_velocity_limit_in_the_kernel_bounds_and_checks_the_step_as_numpy_does():
     """The joint velocity limit is a speed segment of the kernel: its box intersected with the
     position limit's, and a step beyond it refused, as on the numpy path; a new dt reaches the kernel."""
@@ -185,134 +246,27 @@ def test_the_velocity_limit_in_the_kernel_bounds_and_checks_the_step_as_numpy_do
         assert (a.unconstrained(c) is not None) == admitted == (b.unconstrained(c) is not None)
 
 
-@pytest.mark.parametrize("name", robot_names())
-def test_shaped_rows_equal_the_numpy_path_for_every_kind_of_feedforward(name):
-    """Gains on every task, a 3-row feedforward on position tasks, a 3- and a 6-row one on pose
-    tasks, none on some: the kernel's shaping gives the rows of the numpy path to the bit."""
-    robot = load_robot(name)
-    rng = np.random.default_rng(11)
-    tasks = _tasks(robot, rng)
-    frames = [t for t in tasks if isinstance(t, (FramePositionTask, FramePoseTask))]
-    a, b = _pair(robot, tasks, [JointPositionLimit(robot)])
-    a.shaping(True)
-    b.shaping(True)
-    ca, cb = Configuration(robot, robot.q_stand), Configuration(robot, robot.q_stand)
-    for k, q in enumerate(_configs(robot, rng, 8)):
-        for i, t in enumerate(frames):
-            t.gain = [1.0, 0.25, 0.5, 1.0][(i + k) % 4]
-            rows = [None, 3, t.dim][(i + k) % 3]
-            t.feedforward = None if rows is None else rng.normal(0, 0.01, rows)
-        ca.update(q)
-        cb.update(q)
-        a.fill(ca)
-        b.fill(cb)
-        np.testing.assert_array_equal(a.Je, b.Je)
-        np.testing.assert_array_equal(a.WJe, b.WJe)
-    frames[0].feedforward[0] += 0.5  # written in place: the kernel reads it
-    a.fill(ca)
-    b.fill(cb)
-    np.testing.assert_array_equal(a.Je, b.Je)
-
-
-def test_a_task_laid_out_again_keeps_its_gain_and_feedforward():
-    """A task taken into another builder's filler carries its gain and feedforward there, and the
-    first builder takes it back at its next fill (the same rows as a builder made afresh)."""
+@needs_kernel
+def test_a_task_in_two_builders_reads_the_same_arrays_in_both():
+    """Tasks are never moved into a builder: one in two builders (native and not) at once gives each the
+    rows a builder made afresh gives, before and after its gain, feedforward and target change."""
     robot = load_robot("go1")
     rng = np.random.default_rng(13)
     tasks = _tasks(robot, rng)
     foot = tasks[0]
     foot.gain, foot.feedforward = 0.3, [0.01, -0.02, 0.005]
     first = QPBuilder(robot, tasks, [JointPositionLimit(robot)])
-    first.shaping(True)
+    second = QPBuilder(robot, [foot, tasks[-1]], [JointPositionLimit(robot)])
     c = Configuration(robot, robot.q_stand)
-    first.fill(c)
-    before = first.Je.copy()
-    second = QPBuilder(robot, tasks[:2], [JointPositionLimit(robot)])  # takes the foot's storage
-    second.shaping(True)
-    second.fill(c)
-    assert foot.gain == 0.3 and foot.feedforward.tolist() == [0.01, -0.02, 0.005]
-    first.fill(c)
-    np.testing.assert_array_equal(first.Je, before)
-    foot.feedforward = None
-    first.fill(c)
-    fresh = QPBuilder(robot, tasks, [JointPositionLimit(robot)], native=False)
-    fresh.shaping(True)
-    fresh.fill(c)
-    np.testing.assert_array_equal(first.Je, fresh.Je)
-
-
-def test_a_filler_taking_its_tasks_back_keeps_their_feedforward():
-    """When another builder lays out frame tasks, every filler binds its own tasks again at its next
-    fill, into the rows they already hold: their feedforward stays (it was once zeroed there)."""
-    robot = load_robot("go1")
-    foot = FramePositionTask(robot.feet[0], np.zeros(3))
-    b = QPBuilder(robot, [foot], [JointPositionLimit(robot)])
-    b.shaping(True)
-    c = Configuration(robot, robot.q_stand)
-    b.fill(c)
-    foot.feedforward = [0.01, -0.02, 0.005]
-    b.fill(c)
-    before = b.Je.copy()
-    QPBuilder(robot, [FramePositionTask(robot.feet[1], np.zeros(3))], [JointPositionLimit(robot)]).fill(c)
-    b.fill(c)
-    assert foot.feedforward.tolist() == [0.01, -0.02, 0.005]
-    np.testing.assert_array_equal(b.Je, before)
-
-
-def test_frame_targets_write_what_the_tasks_setters_write():
-    """The walking tick's bulk write of the feet (targets, feedforward, gain) gives the tasks and
-    the rows that each task's setters give: before the tasks are laid out, laid out in consecutive
-    rows, and after another builder took some of them apart (its setters then)."""
-    robot = load_robot("go1")
-    rng = np.random.default_rng(17)
-
-    def feet_tasks():
-        return [FramePositionTask(f, np.zeros(3)) for f in robot.feet]
-
-    bulk, each = feet_tasks(), feet_tasks()
-    writer = FrameTargets(bulk)
-    posture = [PostureTask(robot, robot.q_stand, 1e-3) for _ in range(2)]
-    builders = [QPBuilder(robot, [*feet, p], [JointPositionLimit(robot)]) for feet, p in zip((bulk, each), posture)]
-    c = Configuration(robot, robot.q_stand)
-
-    def write(targets, ff, gain):
-        writer.set(targets, ff, gain)
-        for i, t in enumerate(each):
-            t.target, t.feedforward, t.gain = targets[i], None if ff is None else ff[i], gain
-        for a, b in zip(bulk, each):
-            assert a.gain == b.gain
-            np.testing.assert_array_equal(a.target, b.target)
-            assert (a.feedforward is None) == (b.feedforward is None)
-            if a.feedforward is not None:
-                np.testing.assert_array_equal(a.feedforward, b.feedforward)
-
-    def same_rows(first, second):
-        for b in (first, second):
-            b.shaping(True)
-            b.fill(c)
-        np.testing.assert_array_equal(first.Je, second.Je)
-
-    write(rng.normal(0, 0.2, (4, 3)), rng.normal(0, 0.01, (4, 3)), 0.5)  # not laid out: the setters
-    for k in range(4):
-        write(rng.normal(0, 0.2, (4, 3)), None if k == 2 else rng.normal(0, 0.01, (4, 3)), [1.0, 0.25][k % 2])
-        same_rows(*builders)
-    assert writer._block is not None  # the bulk write was used
-    apart = QPBuilder(robot, [bulk[0], posture[0], bulk[2]], [JointPositionLimit(robot)])
-    apart.shaping(True)
-    apart.fill(c)  # feet 0 and 2 now in another filler: no longer one block
-    write(rng.normal(0, 0.2, (4, 3)), rng.normal(0, 0.01, (4, 3)), 0.75)
-    assert writer._block is None
-    same_rows(*builders)  # the first builder took its tasks back
-    write(rng.normal(0, 0.2, (4, 3)), rng.normal(0, 0.01, (4, 3)), 0.4)
-    assert writer._block is not None
-    same_rows(*builders)
-    for bad in (np.zeros((3, 3)), np.zeros(12)):
-        with pytest.raises(ValueError, match="4 × 3"):
-            writer.set(bad, None, 1.0)
-        with pytest.raises(ValueError, match="4 × 3"):
-            writer.set(np.zeros((4, 3)), bad, 1.0)
-    with pytest.raises(ValueError, match="gain"):
-        writer.set(np.zeros((4, 3)), None, -1.0)
+    for change in (lambda: None, lambda: setattr(foot, "feedforward", None),
+                   lambda: setattr(foot, "gain", 0.7), lambda: foot.target.__setitem__(0, 0.3)):
+        change()
+        for built, sub in ((first, tasks), (second, [foot, tasks[-1]])):
+            built.fill(c)
+            fresh = QPBuilder(robot, sub, [JointPositionLimit(robot)], native=False)
+            fresh.fill(c)
+            np.testing.assert_array_equal(built.stacked, fresh.stacked)
+    assert foot.gain == 0.7 and foot.feedforward is None
 
 
 @pytest.mark.parametrize("bad", [[0.1, 0.2], np.zeros(5), np.zeros((3, 2)), 0.5])
@@ -322,8 +276,8 @@ def test_a_feedforward_of_the_wrong_size_is_refused(bad):
     with pytest.raises(ValueError, match="feedforward"):
         t.feedforward = bad
     b = QPBuilder(robot, [t], [JointPositionLimit(robot)])
-    b.fill(Configuration(robot, robot.q_stand))  # laid out: the filler's array holds it now
-    with pytest.raises(ValueError):
+    b.fill(Configuration(robot, robot.q_stand))  # laid out: refused the same way
+    with pytest.raises(ValueError, match="feedforward"):
         t.feedforward = bad
     assert t.feedforward is None
 
@@ -342,6 +296,7 @@ def box_qps(draw):
     return QP(P, c, None, None, lb, ub), rng, draw(st.floats(-12, -5))
 
 
+@needs_kernel
 @settings(max_examples=300, deadline=None)
 @given(box_qps())
 def test_refine_box_equals_the_numpy_rounds(case):
@@ -361,6 +316,7 @@ def test_refine_box_equals_the_numpy_rounds(case):
         np.testing.assert_array_equal(a, x0)
 
 
+@needs_kernel
 def test_the_kernel_refuses_arrays_it_cannot_read():
     x = np.zeros(3)
     P, c, lb, ub = np.eye(3), np.ones(3), -np.ones(3), np.ones(3)
@@ -382,11 +338,11 @@ def test_the_kernel_refuses_arrays_it_cannot_read():
         b._kernel.fill(np.zeros(3))
 
 
+@needs_kernel
 def test_a_kernel_that_never_initialised_or_failed_to_refuses_every_call():
     Kernel = kernel._step.Kernel
     bare = Kernel.__new__(Kernel)
-    for call in (lambda: bare.solve(np.zeros(3)), bare.product, bare.shape, lambda: bare.fill(np.zeros(3)),
-                 lambda: bare.bounds(np.zeros(3))):
+    for call in (lambda: bare.solve(np.zeros(3)), lambda: bare.fill(np.zeros(3)), lambda: bare.bounds(np.zeros(3))):
         with pytest.raises(RuntimeError, match="not initialised"):
             call()
     robot = load_robot("go1")
@@ -394,13 +350,14 @@ def test_a_kernel_that_never_initialised_or_failed_to_refuses_every_call():
     b.fill(Configuration(robot, robot.q_stand))
     k = b._kernel._k
     with pytest.raises(ValueError):  # a second __init__ with an M of the wrong shape
-        k.__init__(b._kernel._jw, [], [], [], [], b.Je, b.w, b.WJe, np.zeros((3, 3)), b._kernel.x, b.lb, b.ub,
-                   robot.nq)
+        k.__init__(b._kernel._jw, [], [], [], [], b.stacked, b.w, b.weighted, np.zeros((3, 3)), b._kernel.x, b.lb,
+                   b.ub, robot.nq)
     with pytest.raises(RuntimeError, match="not initialised"):
-        k.product()
+        k.fill(robot.q_stand)
 
 
 @pytest.mark.parametrize("bad", ["nan lower bound", "nan tolerance", "nan in P", "inf in c"])
+@needs_kernel
 def test_refine_box_confirms_nothing_on_nan_and_agrees_with_numpy(bad):
     """A NaN anywhere confirms nothing; an infinite c (an infinite tolerance) confirms the box's
     corner on both paths alike."""

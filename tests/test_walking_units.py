@@ -315,7 +315,7 @@ def test_tracking_step_is_the_core_qp_written_out():
     expected = pin.integrate(robot.model, q, dq)
     assert np.abs(q_next - expected).max() <= 1e-10
     # the same tasks and limits through the functional API, with gains and feedforward applied
-    dq2 = solve_ik(c, ik.solver.tasks, ik.solver.limits, o.damping, shaping=True)
+    dq2 = solve_ik(c, ik.solver.tasks, ik.solver.limits, o.damping)
     assert np.abs(dq2 - dq).max() <= 1e-10
 
 

@@ -23,10 +23,9 @@ from .tasks import Task
 
 
 def build_qp(config: Configuration, tasks: Sequence[Task], limits: Sequence[Limit],
-             damping: float = 1e-6, shaping: bool = False) -> QP:
-    """The QP of one step at ``config`` (arrays of its own). ``shaping`` applies the tasks' gains and feedforward."""
+             damping: float = 1e-6) -> QP:
+    """The QP of one step at ``config`` (arrays of its own)."""
     b = QPBuilder(config.robot, tasks, limits, damping)
-    b.shaping(shaping)
     b.fill(config)
     b.fill_constraints(config)
     return b.qp().copy()
@@ -38,9 +37,9 @@ def solve_qp(qp: QP, backend: str = DEFAULT_BACKEND) -> np.ndarray:
 
 
 def solve_ik(config: Configuration, tasks: Sequence[Task], limits: Sequence[Limit], damping: float = 1e-6,
-             backend: str = DEFAULT_BACKEND, shaping: bool = False) -> np.ndarray:
+             backend: str = DEFAULT_BACKEND) -> np.ndarray:
     """The step Δq of one IK iteration at ``config`` (the backend is always called)."""
-    return solve_qp(build_qp(config, tasks, limits, damping, shaping), backend)
+    return solve_qp(build_qp(config, tasks, limits, damping), backend)
 
 
 __all__ = ["QP", "QPError", "available_backends", "build_qp", "solve_ik", "solve_qp"]

@@ -95,8 +95,9 @@ class IKSolver:
 
     @damping.setter
     def damping(self, value: float) -> None:
+        if self._builder is not None:
+            self._builder.damping = value  # validates; the damping rows' weights, no new layout
         self._damping = float(value)
-        self._builder = None
 
     @property
     def tasks(self) -> tuple[Task, ...]:
@@ -217,7 +218,7 @@ class IKSolver:
     def cost_at(self, q: np.ndarray) -> float:
         """½ Σ ‖W e‖² over every task at ``q`` (a fill: the line-search objective of the methods)."""
         b = self.fill(q)
-        we = b.WJe[: b.rows_tasks, b.nv]
+        we = b.weighted[: b.rows_tasks, b.nv]
         total = 0.5 * float(we @ we)
         _, e = b.weighted_rows()
         hard = e[b.rows_tasks:]

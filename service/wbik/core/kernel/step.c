@@ -1,17 +1,19 @@
-/* The compiled part of one IK step: the rows of frame and posture tasks, the weighted cost matrix
- * M = (w·Je)ᵀ(w·Je) and the Cholesky solve of the unconstrained minimiser, in one call each.
+/* The compiled part of one IK step: the rows of frame and posture tasks with their shaping and
+ * weights, the weighted cost matrix M = (w·Je)ᵀ(w·Je) and the Cholesky solve of the unconstrained
+ * minimiser, in one call each.
  *
- * It does exactly what the numpy path of wbik.core.builder does, on the same buffers (every array
- * is handed over once, when the kernel is made, and held for its lifetime), so that a step costs
- * one call from Python instead of some thirty. It knows nothing of tasks or robots: the Python side
- * (wbik/core/kernel/__init__.py) checks every array and lays the segments out.
+ * It does what the numpy path of wbik.core.builder does, on the same buffers (every array is handed
+ * over once, when the kernel is made, and held for its lifetime; the tasks' own arrays are read at
+ * every call, so what a user writes into a task is in the next fill). It knows nothing of tasks or
+ * robots: the Python side (wbik/core/kernel/__init__.py) lays the segments out.
  *
  *   frame segment:   J (6 × nv) = the frame's LOCAL_WORLD_ALIGNED Jacobian from pinocchio's world
  *                    joint Jacobians data.J over the columns that support the frame's joint,
- *                    e[0:3] = target − p (the frame origin p from data.oMf); shaped (shape()):
- *                    e ← gain·e, then e[0:n] += feedforward[0:n] (the task's gain and its
- *                    feedforward of n rows, read from the filler's arrays at each call);
+ *                    e[0:3] = target − p (the frame origin p from data.oMf);
  *   posture segment: e = ref − q[idx];
+ *   both, then:      e ← gain·e, e[0:n] += feedforward[0:n] (n the task's feedforward rows, 0 for
+ *                    none), and the rows' weights w = weight·on (on: 1, or 0 for a task switched
+ *                    off; rows past the task's weights weigh 0);
  *   product:         WJe = Je ∘ w (row by row), M = WJeᵀ WJe summed row by row over the non-zero
  *                    entries of each weighted row (the rows of a frame task touch a leg's columns
  *                    and the base's, the damping rows one column);
@@ -20,40 +22,50 @@
  *                    [q_min, q_max] (|q_j + Δq_j − mid| − half ≤ 0);
  *   speed segment:   a joint velocity limit's box, lb_v = max(lb_v, −s_j), ub_v = min(ub_v, s_j) with
  *                    s_j = v_max·dt, and whether |Δq_j| ≤ s_j;
- *   solve:           x = P⁻¹ (−c) by LAPACK's dposv (scipy's, from its cython_lapack capsule), P and −c
- *                    being M's leading nv × nv block and its last column, then the box and speed
- *                    segments' check of x.
+ *   solve:           x = P⁻¹ (−c) by LAPACK's dposv, P and −c being M's leading nv × nv block and its
+ *                    last column, then the box and speed segments' check of x.
  *
- * A function besides: refine_box, the exact refinement of an iterative backend's answer to a QP whose only
- * constraints are a box (wbik/core/backends/refine.py has the method and its numpy form for every QP).
+ * A function besides: refine_box, the exact refinement of an iterative backend's answer to a QP whose
+ * only constraints are a box (wbik/core/backends/refine.py has the method and its numpy form for every
+ * QP). LAPACK's dposv is scipy's: the Python side hands its capsule to set_dposv once, at import.
  *
  * Built with -ffp-contract=off: no fused multiply-add, so the frame rows are the same to the bit as
  * pinocchio's getFrameJacobian.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
+#include <stddef.h>
 #include <string.h>
 
-#include "lapack.h"   /* g_dposv, find_dposv() */
+typedef void (*dposv_t)(char *, int *, int *, double *, int *, double *, int *, int *);
+
+static dposv_t g_dposv;
+static PyObject *g_dposv_owner;   /* the capsule: keeps scipy's LAPACK loaded */
 
 typedef struct {          /* a strided view of doubles (strides in elements) */
     double *p;
     Py_ssize_t n0, n1, s0, s1;
 } View;
 
+typedef struct {          /* a task's rows: views into the builder's e and w, the task's own arrays */
+    View e, w;
+    const double *weight, *on, *gain, *ff, *nff;
+    int nweight, nffmax;
+} Rows;
+
 typedef struct {
     const double *trans, *target;
-    const double *gain, *ff, *nff;   /* the task's gain (1), feedforward (6) and its row count (1: 0, 3 or 6) */
     int *cols;
     int ncols;
-    View J, e;
+    View J;
+    Rows r;
 } FrameSeg;
 
 typedef struct {
     int *idx;
     int n;
     const double *ref;
-    View e;
+    Rows r;
 } PostureSeg;
 
 typedef struct {
@@ -73,7 +85,7 @@ typedef struct {
     Py_buffer *bufs;
     int nbufs, capbufs;
     const double *Jw;     /* data.J: 6 × nv, column-major */
-    int nv;
+    int nv, nq;           /* q holds at least nq entries */
     FrameSeg *frames;
     int nframes;
     PostureSeg *postures;
@@ -93,8 +105,6 @@ typedef struct {
 static void kernel_free(Kernel *k) {
     for (int i = 0; i < k->nbufs; i++) PyBuffer_Release(&k->bufs[i]);
     PyMem_Free(k->bufs);
-    k->bufs = NULL;
-    k->nbufs = k->capbufs = 0;
     for (int i = 0; i < k->nframes; i++) PyMem_Free(k->frames[i].cols);
     for (int i = 0; i < k->npostures; i++) PyMem_Free(k->postures[i].idx);
     for (int i = 0; i < k->nboxes; i++) {
@@ -106,20 +116,10 @@ static void kernel_free(Kernel *k) {
     PyMem_Free(k->postures);
     PyMem_Free(k->boxes);
     PyMem_Free(k->speeds);
-    k->boxes = NULL;
-    k->speeds = NULL;
-    k->nboxes = k->nspeeds = 0;
     PyMem_Free(k->A);
     PyMem_Free(k->nz);
-    k->frames = NULL;
-    k->postures = NULL;
-    k->A = NULL;
-    k->nz = NULL;
-    k->nframes = k->npostures = 0;
-    k->Jw = NULL;
-    k->Je = k->w = k->WJe = k->M = k->x = k->lb = k->ub = NULL;
-    k->nv = k->m = k->n = 0;
-    k->ready = 0;
+    Py_ssize_t keep = offsetof(Kernel, bufs);   /* everything after the object header back to zero */
+    memset((char *)k + keep, 0, sizeof(Kernel) - (size_t)keep);
 }
 
 static void Kernel_dealloc(Kernel *k) {
@@ -159,6 +159,16 @@ static int take(Kernel *k, PyObject *obj, int ndim, int writable, View *v, const
     return 0;
 }
 
+/* take, then check a 1-D view of n elements (any n when n < 0) or a strided one (strided != 0). */
+static int take_vector(Kernel *k, PyObject *obj, Py_ssize_t n, int writable, int strided, View *v, const char *what) {
+    if (take(k, obj, 1, writable, v, what) < 0) return -1;
+    if ((n >= 0 && v->n0 != n) || (!strided && v->s0 != 1)) {
+        PyErr_Format(PyExc_ValueError, "kernel: %s must have %zd contiguous entries", what, n);
+        return -1;
+    }
+    return 0;
+}
+
 static int take_contiguous(Kernel *k, PyObject *obj, int ndim, Py_ssize_t n0, Py_ssize_t n1, double **p,
                            const char *what) {
     View v;
@@ -193,10 +203,113 @@ static int *int_list(PyObject *seq, int *n, int bound, const char *what) {
     return out;
 }
 
-/* Kernel(Jw, frames, postures, boxes, Je, w, WJe, M, x, lb, ub, nq)
- *   frames:   [(translation (3,), target (3,), support columns, J view (6, nv), e view (6,)), ...]
- *   postures: [(q indices, ref (n,), e view (n,)), ...]
- *   boxes:    [(q indices, v indices, q_min (n,), q_max (n,), mid (n,), half (n,)), ...] */
+/* A task's rows from (e, w, weight, on, gain, feedforward, feedforward rows), n rows. */
+static int take_rows(Kernel *k, PyObject *const *o, Py_ssize_t n, Rows *r) {
+    View vw, vo, vg, vf, vn;
+    if (take_vector(k, o[0], n, 1, 1, &r->e, "e rows") < 0 || take_vector(k, o[1], n, 1, 1, &r->w, "w rows") < 0 ||
+        take_vector(k, o[2], -1, 0, 0, &vw, "weight") < 0 || take_vector(k, o[3], 1, 0, 1, &vo, "enabled") < 0 ||
+        take_vector(k, o[4], 1, 0, 1, &vg, "gain") < 0 || take_vector(k, o[5], -1, 0, 0, &vf, "feedforward") < 0 ||
+        take_vector(k, o[6], 1, 0, 1, &vn, "feedforward rows") < 0)
+        return -1;
+    if (vw.n0 > n || vf.n0 > n) {
+        PyErr_SetString(PyExc_ValueError, "kernel: a task's weights or feedforward outnumber its rows");
+        return -1;
+    }
+    r->weight = vw.p;
+    r->nweight = (int)vw.n0;
+    r->on = vo.p;
+    r->gain = vg.p;
+    r->ff = vf.p;
+    r->nffmax = (int)vf.n0;
+    r->nff = vn.p;
+    return 0;
+}
+
+/* Segments of one kind from a sequence of tuples: parse(k, items of one tuple, index) for each. */
+typedef int (*parse_t)(Kernel *k, PyObject *const *items, Py_ssize_t i);
+
+static int take_segments(Kernel *k, PyObject *seq, Py_ssize_t arity, size_t size, void **out, int *count,
+                         parse_t parse, const char *what) {
+    PyObject *fast = PySequence_Fast(seq, what);
+    if (!fast) return -1;
+    Py_ssize_t n = PySequence_Fast_GET_SIZE(fast);
+    *out = PyMem_Calloc((size_t)(n ? n : 1), size);
+    if (!*out) { Py_DECREF(fast); PyErr_NoMemory(); return -1; }
+    for (Py_ssize_t i = 0; i < n; i++) {
+        PyObject *item = PySequence_Fast_GET_ITEM(fast, i);
+        if (!PyTuple_Check(item) || PyTuple_GET_SIZE(item) != arity) {
+            PyErr_Format(PyExc_TypeError, "kernel: %s: each segment is a tuple of %zd", what, arity);
+            Py_DECREF(fast);
+            return -1;
+        }
+        *count = (int)i + 1;  /* freed by kernel_free from here on, whole or not */
+        if (parse(k, &PyTuple_GET_ITEM(item, 0), i) < 0) { Py_DECREF(fast); return -1; }
+    }
+    Py_DECREF(fast);
+    return 0;
+}
+
+/* (translation (3,), target (3,), support columns, J (6, nv), e (6,), w (6,), weight, enabled, gain,
+ *  feedforward, feedforward rows) */
+static int parse_frame(Kernel *k, PyObject *const *o, Py_ssize_t i) {
+    FrameSeg *s = &k->frames[i];
+    View vt, vg;
+    if (take_vector(k, o[0], 3, 0, 0, &vt, "translation") < 0 || take_vector(k, o[1], 3, 0, 0, &vg, "target") < 0 ||
+        take(k, o[3], 2, 1, &s->J, "frame J") < 0 || take_rows(k, o + 4, 6, &s->r) < 0)
+        return -1;
+    if (s->J.n0 != 6 || s->J.n1 != k->nv) {
+        PyErr_SetString(PyExc_ValueError, "kernel: a frame segment's J must be 6 × nv");
+        return -1;
+    }
+    s->trans = vt.p;
+    s->target = vg.p;
+    s->cols = int_list(o[2], &s->ncols, k->nv, "support column");
+    return s->cols ? 0 : -1;
+}
+
+/* (q indices, ref (n,), e (n,), w (n,), weight, enabled, gain, feedforward, feedforward rows) */
+static int parse_posture(Kernel *k, PyObject *const *o, Py_ssize_t i) {
+    PostureSeg *s = &k->postures[i];
+    View vr;
+    s->idx = int_list(o[0], &s->n, k->nq, "posture q");
+    if (!s->idx || take_vector(k, o[1], s->n, 0, 0, &vr, "posture ref") < 0 || take_rows(k, o + 2, s->n, &s->r) < 0)
+        return -1;
+    s->ref = vr.p;
+    return 0;
+}
+
+/* (q indices, v indices, q_min, q_max, mid, half) */
+static int parse_box(Kernel *k, PyObject *const *o, Py_ssize_t i) {
+    BoxSeg *s = &k->boxes[i];
+    int n2 = 0;
+    View v[4];
+    s->iq = int_list(o[0], &s->n, k->nq, "box q");
+    s->iv = s->iq ? int_list(o[1], &n2, k->nv, "box v") : NULL;
+    if (!s->iv) return -1;
+    if (n2 != s->n) {
+        PyErr_SetString(PyExc_ValueError, "kernel: a box segment's q and v indices differ in number");
+        return -1;
+    }
+    for (int j = 0; j < 4; j++)
+        if (take_vector(k, o[2 + j], s->n, 0, 0, &v[j], "box bound") < 0) return -1;
+    s->qmin = v[0].p;
+    s->qmax = v[1].p;
+    s->mid = v[2].p;
+    s->half = v[3].p;
+    return 0;
+}
+
+/* (v indices, v_max·dt per joint) */
+static int parse_speed(Kernel *k, PyObject *const *o, Py_ssize_t i) {
+    SpeedSeg *s = &k->speeds[i];
+    View v;
+    s->iv = int_list(o[0], &s->n, k->nv, "speed v");
+    if (!s->iv || take_vector(k, o[1], s->n, 0, 0, &v, "speed step") < 0) return -1;
+    s->step = v.p;
+    return 0;
+}
+
+/* Kernel(Jw, frames, postures, boxes, speeds, Je, w, WJe, M, x, lb, ub, nq) */
 static int Kernel_init(Kernel *k, PyObject *args, PyObject *kw) {
     PyObject *Jw, *frames, *postures, *boxes, *speeds, *Je, *w, *WJe, *M, *x, *lb, *ub;
     int nq;
@@ -205,7 +318,7 @@ static int Kernel_init(Kernel *k, PyObject *args, PyObject *kw) {
     if (!PyArg_ParseTuple(args, "OOOOOOOOOOOOi", &Jw, &frames, &postures, &boxes, &speeds, &Je, &w, &WJe, &M, &x, &lb,
                           &ub, &nq))
         return -1;
-    View vj;
+    View vj, vje;
     if (take(k, Jw, 2, 0, &vj, "Jw") < 0) return -1;
     if (vj.n0 != 6 || vj.s0 != 1 || vj.s1 != 6) {
         PyErr_SetString(PyExc_ValueError, "kernel: Jw must be pinocchio's data.J (6 × nv, column-major)");
@@ -213,7 +326,7 @@ static int Kernel_init(Kernel *k, PyObject *args, PyObject *kw) {
     }
     k->Jw = vj.p;
     int nv = k->nv = (int)vj.n1;
-    View vje;
+    k->nq = nq;
     if (take(k, Je, 2, 1, &vje, "Je") < 0) return -1;
     k->m = (int)vje.n0;
     k->n = (int)vje.n1;
@@ -221,135 +334,20 @@ static int Kernel_init(Kernel *k, PyObject *args, PyObject *kw) {
         PyErr_SetString(PyExc_ValueError, "kernel: Je must have nv + 1 columns");
         return -1;
     }
-    if (take_contiguous(k, Je, 2, k->m, k->n, &k->Je, "Je") < 0) return -1;
-    if (take_contiguous(k, w, 1, k->m, 1, &k->w, "w") < 0) return -1;
-    if (take_contiguous(k, WJe, 2, k->m, k->n, &k->WJe, "WJe") < 0) return -1;
-    if (take_contiguous(k, M, 2, k->n, k->n, &k->M, "M") < 0) return -1;
-    if (take_contiguous(k, x, 1, nv, 1, &k->x, "x") < 0) return -1;
-    if (take_contiguous(k, lb, 1, nv, 1, &k->lb, "lb") < 0) return -1;
-    if (take_contiguous(k, ub, 1, nv, 1, &k->ub, "ub") < 0) return -1;
-
+    if (take_contiguous(k, Je, 2, k->m, k->n, &k->Je, "Je") < 0 || take_contiguous(k, w, 1, k->m, 1, &k->w, "w") < 0 ||
+        take_contiguous(k, WJe, 2, k->m, k->n, &k->WJe, "WJe") < 0 ||
+        take_contiguous(k, M, 2, k->n, k->n, &k->M, "M") < 0 || take_contiguous(k, x, 1, nv, 1, &k->x, "x") < 0 ||
+        take_contiguous(k, lb, 1, nv, 1, &k->lb, "lb") < 0 || take_contiguous(k, ub, 1, nv, 1, &k->ub, "ub") < 0)
+        return -1;
     k->A = PyMem_Malloc((size_t)nv * nv * sizeof(double));
     k->nz = PyMem_Malloc((size_t)k->n * sizeof(int));
     if (!k->A || !k->nz) { PyErr_NoMemory(); return -1; }
-
-    PyObject *ff = PySequence_Fast(frames, "kernel: frames must be a sequence");
-    if (!ff) return -1;
-    Py_ssize_t nf = PySequence_Fast_GET_SIZE(ff);
-    k->frames = PyMem_Calloc((size_t)(nf ? nf : 1), sizeof(FrameSeg));
-    if (!k->frames) { Py_DECREF(ff); PyErr_NoMemory(); return -1; }
-    for (Py_ssize_t i = 0; i < nf; i++) {
-        PyObject *t, *g, *cols, *J, *e, *gain, *fwd, *nfwd;
-        FrameSeg *s = &k->frames[i];
-        View vt, vg, vgain, vff, vn;
-        if (!PyArg_ParseTuple(PySequence_Fast_GET_ITEM(ff, i), "OOOOOOOO", &t, &g, &cols, &J, &e, &gain, &fwd, &nfwd) ||
-            take(k, t, 1, 0, &vt, "translation") < 0 || take(k, g, 1, 0, &vg, "target") < 0 ||
-            take(k, J, 2, 1, &s->J, "frame J") < 0 || take(k, e, 1, 1, &s->e, "frame e") < 0 ||
-            take(k, gain, 1, 0, &vgain, "gain") < 0 || take(k, fwd, 1, 0, &vff, "feedforward") < 0 ||
-            take(k, nfwd, 1, 0, &vn, "feedforward rows") < 0) {
-            Py_DECREF(ff);
-            return -1;
-        }
-        k->nframes = (int)i + 1;
-        if (vt.n0 != 3 || vt.s0 != 1 || vg.n0 != 3 || vg.s0 != 1 || s->J.n0 != 6 || s->J.n1 != nv || s->e.n0 != 6 ||
-            vgain.n0 != 1 || vff.n0 != 6 || vff.s0 != 1 || vn.n0 != 1) {
-            Py_DECREF(ff);
-            PyErr_SetString(PyExc_ValueError, "kernel: a frame segment has the wrong shapes");
-            return -1;
-        }
-        s->trans = vt.p;
-        s->target = vg.p;
-        s->gain = vgain.p;
-        s->ff = vff.p;
-        s->nff = vn.p;
-        s->cols = int_list(cols, &s->ncols, nv, "support column");
-        if (!s->cols) { Py_DECREF(ff); return -1; }
-    }
-    Py_DECREF(ff);
-
-    PyObject *pp = PySequence_Fast(postures, "kernel: postures must be a sequence");
-    if (!pp) return -1;
-    Py_ssize_t np_ = PySequence_Fast_GET_SIZE(pp);
-    k->postures = PyMem_Calloc((size_t)(np_ ? np_ : 1), sizeof(PostureSeg));
-    if (!k->postures) { Py_DECREF(pp); PyErr_NoMemory(); return -1; }
-    for (Py_ssize_t i = 0; i < np_; i++) {
-        PyObject *idx, *ref, *e;
-        PostureSeg *s = &k->postures[i];
-        View vr;
-        if (!PyArg_ParseTuple(PySequence_Fast_GET_ITEM(pp, i), "OOO", &idx, &ref, &e) ||
-            take(k, ref, 1, 0, &vr, "posture ref") < 0 || take(k, e, 1, 1, &s->e, "posture e") < 0) {
-            Py_DECREF(pp);
-            return -1;
-        }
-        k->npostures = (int)i + 1;
-        s->idx = int_list(idx, &s->n, nq, "posture q");
-        if (!s->idx) { Py_DECREF(pp); return -1; }
-        if (vr.n0 != s->n || vr.s0 != 1 || s->e.n0 != s->n) {
-            Py_DECREF(pp);
-            PyErr_SetString(PyExc_ValueError, "kernel: a posture segment has the wrong shapes");
-            return -1;
-        }
-        s->ref = vr.p;
-    }
-    Py_DECREF(pp);
-
-    PyObject *bb = PySequence_Fast(boxes, "kernel: boxes must be a sequence");
-    if (!bb) return -1;
-    Py_ssize_t nb = PySequence_Fast_GET_SIZE(bb);
-    k->boxes = PyMem_Calloc((size_t)(nb ? nb : 1), sizeof(BoxSeg));
-    if (!k->boxes) { Py_DECREF(bb); PyErr_NoMemory(); return -1; }
-    for (Py_ssize_t i = 0; i < nb; i++) {
-        PyObject *iq, *iv, *a[4];
-        View v[4];
-        BoxSeg *s = &k->boxes[i];
-        if (!PyArg_ParseTuple(PySequence_Fast_GET_ITEM(bb, i), "OOOOOO", &iq, &iv, &a[0], &a[1], &a[2], &a[3])) {
-            Py_DECREF(bb);
-            return -1;
-        }
-        k->nboxes = (int)i + 1;
-        int n2 = 0;
-        s->iq = int_list(iq, &s->n, nq, "box q");
-        s->iv = s->iq ? int_list(iv, &n2, nv, "box v") : NULL;
-        if (!s->iv) { Py_DECREF(bb); return -1; }
-        for (int j = 0; j < 4; j++) {
-            if (take(k, a[j], 1, 0, &v[j], "box bound") < 0) { Py_DECREF(bb); return -1; }
-            if (v[j].n0 != s->n || v[j].s0 != 1 || n2 != s->n) {
-                Py_DECREF(bb);
-                PyErr_SetString(PyExc_ValueError, "kernel: a box segment has the wrong shapes");
-                return -1;
-            }
-        }
-        s->qmin = v[0].p;
-        s->qmax = v[1].p;
-        s->mid = v[2].p;
-        s->half = v[3].p;
-    }
-    Py_DECREF(bb);
-
-    PyObject *sp = PySequence_Fast(speeds, "kernel: speeds must be a sequence");
-    if (!sp) return -1;
-    Py_ssize_t ns = PySequence_Fast_GET_SIZE(sp);
-    k->speeds = PyMem_Calloc((size_t)(ns ? ns : 1), sizeof(SpeedSeg));
-    if (!k->speeds) { Py_DECREF(sp); PyErr_NoMemory(); return -1; }
-    for (Py_ssize_t i = 0; i < ns; i++) {
-        PyObject *iv, *step;
-        View v;
-        SpeedSeg *s = &k->speeds[i];
-        if (!PyArg_ParseTuple(PySequence_Fast_GET_ITEM(sp, i), "OO", &iv, &step)) {
-            Py_DECREF(sp);
-            return -1;
-        }
-        k->nspeeds = (int)i + 1;
-        s->iv = int_list(iv, &s->n, nv, "speed v");
-        if (!s->iv || take(k, step, 1, 0, &v, "speed step") < 0) { Py_DECREF(sp); return -1; }
-        if (v.n0 != s->n || v.s0 != 1) {
-            Py_DECREF(sp);
-            PyErr_SetString(PyExc_ValueError, "kernel: a speed segment has the wrong shapes");
-            return -1;
-        }
-        s->step = v.p;
-    }
-    Py_DECREF(sp);
+    if (take_segments(k, frames, 11, sizeof(FrameSeg), (void **)&k->frames, &k->nframes, parse_frame, "frames") < 0 ||
+        take_segments(k, postures, 9, sizeof(PostureSeg), (void **)&k->postures, &k->npostures, parse_posture,
+                      "postures") < 0 ||
+        take_segments(k, boxes, 6, sizeof(BoxSeg), (void **)&k->boxes, &k->nboxes, parse_box, "boxes") < 0 ||
+        take_segments(k, speeds, 2, sizeof(SpeedSeg), (void **)&k->speeds, &k->nspeeds, parse_speed, "speeds") < 0)
+        return -1;
     k->ready = 1;
     return 0;
 }
@@ -360,37 +358,36 @@ static int ready(const Kernel *k) {
     return 0;
 }
 
-/* q's elements and stride, or NULL with an error set (the buffer is released by the caller). */
-static const double *q_view(PyObject *q, Py_buffer *b, Py_ssize_t *qs, Py_ssize_t *nq) {
-    View v;
-    if (view_of(q, b, 1, 0, &v, "q") < 0) return NULL;
-    *qs = v.s0;
-    *nq = v.n0;
-    return v.p;
+static int lapack_ready(void) {
+    if (g_dposv) return 1;
+    PyErr_SetString(PyExc_RuntimeError, "kernel: LAPACK's dposv was not given (set_dposv)");
+    return 0;
 }
 
-static int boxes_fit(const Kernel *k, Py_ssize_t nq) {
-    for (int g = 0; g < k->nboxes; g++)
-        for (int i = 0; i < k->boxes[g].n; i++)
-            if (k->boxes[g].iq[i] >= nq) {
-                PyErr_SetString(PyExc_ValueError, "kernel: q is shorter than the robot's configuration");
-                return 0;
-            }
-    return 1;
+/* q's elements and stride, or NULL with an error set (the buffer is released by the caller). */
+static const double *q_view(const Kernel *k, PyObject *q, Py_buffer *b, Py_ssize_t *qs) {
+    View v;
+    if (view_of(q, b, 1, 0, &v, "q") < 0) return NULL;
+    if (v.n0 < k->nq) {
+        PyBuffer_Release(b);
+        PyErr_SetString(PyExc_ValueError, "kernel: q is shorter than the robot's configuration");
+        return NULL;
+    }
+    *qs = v.s0;
+    return v.p;
 }
 
 /* numpy's minimum and maximum: a NaN on either side is the result */
 static double np_min(double a, double b) { return a != a ? a : (b != b ? b : (a < b ? a : b)); }
 static double np_max(double a, double b) { return a != a ? a : (b != b ? b : (a > b ? a : b)); }
 
-/* bounds(q): lb = −inf, ub = +inf, then every box segment intersected in. */
+/* bounds(q): lb = −inf, ub = +inf, then every box and speed segment intersected in. */
 static PyObject *Kernel_bounds(Kernel *k, PyObject *q) {
     if (!ready(k)) return NULL;
     Py_buffer b;
-    Py_ssize_t qs, nq;
-    const double *qp = q_view(q, &b, &qs, &nq);
+    Py_ssize_t qs;
+    const double *qp = q_view(k, q, &b, &qs);
     if (!qp) return NULL;
-    if (!boxes_fit(k, nq)) { PyBuffer_Release(&b); return NULL; }
     for (int i = 0; i < k->nv; i++) {
         k->lb[i] = -Py_HUGE_VAL;
         k->ub[i] = Py_HUGE_VAL;
@@ -416,11 +413,25 @@ static PyObject *Kernel_bounds(Kernel *k, PyObject *q) {
     Py_RETURN_NONE;
 }
 
-static int rows(Kernel *k, PyObject *q) {
-    Py_buffer b;
-    Py_ssize_t qs, nq;
-    const double *qp = q_view(q, &b, &qs, &nq);
-    if (!qp) return -1;
+/* e ← gain·e, e[0:n] += feedforward[0:n]; w = weight·on (0 past the task's weights): as the numpy
+ * fillers' shape and fill_weights. */
+static int shape_and_weigh(const Rows *r, int rows) {
+    const double g = r->gain[0], nd = r->nff[0], on = r->on[0];
+    if (!(nd >= 0.0 && nd <= r->nffmax && nd == (double)(int)nd)) {
+        PyErr_Format(PyExc_ValueError, "kernel: a feedforward has 0 to %d rows", r->nffmax);
+        return -1;
+    }
+    const int n = (int)nd;
+    double *e = r->e.p, *w = r->w.p;
+    const Py_ssize_t es = r->e.s0, ws = r->w.s0;
+    if (g != 1.0)
+        for (int i = 0; i < rows; i++) e[i * es] *= g;
+    for (int i = 0; i < n; i++) e[i * es] += r->ff[i];
+    for (int i = 0; i < rows; i++) w[i * ws] = i < r->nweight ? r->weight[i] * on : 0.0;
+    return 0;
+}
+
+static int rows(Kernel *k, const double *qp, Py_ssize_t qs) {
     const int nv = k->nv;
     for (int f = 0; f < k->nframes; f++) {
         const FrameSeg *s = &k->frames[f];
@@ -440,38 +451,13 @@ static int rows(Kernel *k, PyObject *q) {
             J[4 * r + j * c] = om[1];
             J[5 * r + j * c] = om[2];
         }
-        for (int i = 0; i < 3; i++) s->e.p[i * s->e.s0] = s->target[i] - p[i];
+        for (int i = 0; i < 3; i++) s->r.e.p[i * s->r.e.s0] = s->target[i] - p[i];
+        if (shape_and_weigh(&s->r, 6) < 0) return -1;
     }
     for (int g = 0; g < k->npostures; g++) {
         const PostureSeg *s = &k->postures[g];
-        for (int i = 0; i < s->n; i++) {
-            if (s->idx[i] >= nq) {
-                PyBuffer_Release(&b);
-                PyErr_SetString(PyExc_ValueError, "kernel: q is shorter than the robot's configuration");
-                return -1;
-            }
-            s->e.p[i * s->e.s0] = s->ref[i] - qp[s->idx[i] * qs];
-        }
-    }
-    PyBuffer_Release(&b);
-    return 0;
-}
-
-/* shape(): e ← gain·e, then e[0:n] += feedforward[0:n], for every frame segment (as FrameRows.shape). */
-static int shape(Kernel *k) {
-    for (int f = 0; f < k->nframes; f++) {
-        const FrameSeg *s = &k->frames[f];
-        const double g = s->gain[0], nd = s->nff[0];
-        if (!(nd == 0.0 || nd == 3.0 || nd == 6.0)) {
-            PyErr_SetString(PyExc_ValueError, "kernel: a feedforward has 0, 3 or 6 rows");
-            return -1;
-        }
-        const int n = (int)nd;
-        double *e = s->e.p;
-        const Py_ssize_t es = s->e.s0;
-        if (g != 1.0)
-            for (int i = 0; i < 6; i++) e[i * es] *= g;
-        for (int i = 0; i < n; i++) e[i * es] += s->ff[i];
+        for (int i = 0; i < s->n; i++) s->r.e.p[i * s->r.e.s0] = s->ref[i] - qp[s->idx[i] * qs];
+        if (shape_and_weigh(&s->r, s->n) < 0) return -1;
     }
     return 0;
 }
@@ -501,26 +487,16 @@ static void product(Kernel *k) {
         for (int j = i + 1; j < n; j++) M[(size_t)j * n + i] = M[(size_t)i * n + j];
 }
 
-static PyObject *Kernel_rows(Kernel *k, PyObject *q) {
-    if (!ready(k) || rows(k, q) < 0) return NULL;
-    Py_RETURN_NONE;
-}
-
-static PyObject *Kernel_shape(Kernel *k, PyObject *unused) {
-    (void)unused;
-    if (!ready(k) || shape(k) < 0) return NULL;
-    Py_RETURN_NONE;
-}
-
-static PyObject *Kernel_product(Kernel *k, PyObject *unused) {
-    (void)unused;
-    if (!ready(k)) return NULL;
-    product(k);
-    Py_RETURN_NONE;
-}
-
+/* fill(q): every segment's rows, shaping and weights, then WJe and M. */
 static PyObject *Kernel_fill(Kernel *k, PyObject *q) {
-    if (!ready(k) || rows(k, q) < 0) return NULL;
+    if (!ready(k)) return NULL;
+    Py_buffer b;
+    Py_ssize_t qs;
+    const double *qp = q_view(k, q, &b, &qs);
+    if (!qp) return NULL;
+    const int ok = rows(k, qp, qs);
+    PyBuffer_Release(&b);
+    if (ok < 0) return NULL;
     product(k);
     Py_RETURN_NONE;
 }
@@ -529,12 +505,11 @@ static PyObject *Kernel_fill(Kernel *k, PyObject *q) {
  * dposv's info (> 0: P is not positive definite), −1 when a segment does not admit x, 0 when x is solved
  * and admitted. */
 static PyObject *Kernel_solve(Kernel *k, PyObject *q) {
-    if (!ready(k)) return NULL;
+    if (!ready(k) || !lapack_ready()) return NULL;
     Py_buffer b;
-    Py_ssize_t qs, nq;
-    const double *qp = q_view(q, &b, &qs, &nq);
+    Py_ssize_t qs;
+    const double *qp = q_view(k, q, &b, &qs);
     if (!qp) return NULL;
-    if (!boxes_fit(k, nq)) { PyBuffer_Release(&b); return NULL; }
     int nv = k->nv, n = k->n, one = 1, info = 0;
     char uplo = 'U';
     for (int i = 0; i < nv; i++) {
@@ -651,7 +626,8 @@ static PyObject *refine_box(PyObject *self, PyObject *args) {
     (void)self;
     PyObject *o[7];
     double tol;
-    if (!PyArg_ParseTuple(args, "OOOOOdO", &o[0], &o[1], &o[2], &o[3], &o[4], &tol, &o[6])) return NULL;
+    if (!lapack_ready() || !PyArg_ParseTuple(args, "OOOOOdO", &o[0], &o[1], &o[2], &o[3], &o[4], &tol, &o[6]))
+        return NULL;
     static const char *names[7] = {"P", "c", "lb", "ub", "x0", "", "x"};
     Py_buffer b[7];
     View v[7];
@@ -684,17 +660,33 @@ done:
     return PyLong_FromLong(result);
 }
 
+/* set_dposv(capsule): LAPACK's dposv from a capsule whose signature the caller checked (scipy's
+ * cython_lapack exports one). */
+static PyObject *set_dposv(PyObject *self, PyObject *capsule) {
+    (void)self;
+    if (!PyCapsule_CheckExact(capsule)) {
+        PyErr_SetString(PyExc_TypeError, "set_dposv: a capsule is needed");
+        return NULL;
+    }
+    void *p = PyCapsule_GetPointer(capsule, PyCapsule_GetName(capsule));
+    if (!p) return NULL;
+    Py_INCREF(capsule);
+    PyObject *old = g_dposv_owner;
+    g_dposv_owner = capsule;
+    Py_XDECREF(old);
+    g_dposv = (dposv_t)p;
+    Py_RETURN_NONE;
+}
+
 static PyMethodDef module_methods[] = {
     {"refine_box", refine_box, METH_VARARGS, "refine_box(P, c, lb, ub, x0, tol, x) -> 1 confirmed, 0 not, -1 "
      "a reduced P not positive definite"},
+    {"set_dposv", set_dposv, METH_O, "set_dposv(capsule): the LAPACK dposv the kernel calls."},
     {NULL, NULL, 0, NULL},
 };
 
 static PyMethodDef Kernel_methods[] = {
-    {"rows", (PyCFunction)Kernel_rows, METH_O, "rows(q): the frame and posture segments' rows at q."},
-    {"shape", (PyCFunction)Kernel_shape, METH_NOARGS, "shape(): the frame segments' gains and feedforward applied."},
-    {"product", (PyCFunction)Kernel_product, METH_NOARGS, "product(): WJe = Je ∘ w and M = WJeᵀ WJe."},
-    {"fill", (PyCFunction)Kernel_fill, METH_O, "fill(q): rows(q), then product()."},
+    {"fill", (PyCFunction)Kernel_fill, METH_O, "fill(q): the segments' rows, shaping and weights at q, then WJe and M."},
     {"bounds", (PyCFunction)Kernel_bounds, METH_O, "bounds(q): lb, ub from the box and speed segments at q."},
     {"solve", (PyCFunction)Kernel_solve, METH_O,
      "solve(q) -> 0 (admitted), -1 (a box or speed segment refuses) or dposv's info."},
@@ -718,7 +710,6 @@ static struct PyModuleDef module = {
 };
 
 PyMODINIT_FUNC PyInit__step(void) {
-    if (find_dposv() < 0) return NULL;
     if (PyType_Ready(&KernelType) < 0) return NULL;
     PyObject *m = PyModule_Create(&module);
     if (!m) return NULL;

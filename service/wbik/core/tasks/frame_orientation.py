@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pinocchio as pin
+from numpy.typing import ArrayLike
 
 from ..configuration import Configuration
 from .task import Task
@@ -14,19 +15,29 @@ class FrameOrientationTask(Task):
 
     The rotation that takes the frame to its target, R_target R(q)ᵀ = exp([e]×), is applied on the
     left, i.e. about world axes, which is how the world-aligned angular velocity rotates the frame.
+    ``target`` is the task's own 3 × 3 array: assigning copies into it, writing into it moves it.
     """
 
     dim = 3
 
-    def __init__(self, frame: str, target: np.ndarray, weight: float | np.ndarray = 1.0,
+    def __init__(self, frame: str, target: ArrayLike, weight: float | ArrayLike = 1.0,
                  hard: bool = False, gain: float = 1.0):
-        super().__init__(weight, hard, gain)
         self.frame = frame
         self.name = frame + ":orientation"
-        self.target = np.asarray(target, dtype=float).reshape(3, 3)
+        self._target = np.eye(3)
+        super().__init__(weight, hard, gain)
+        self.target = target
+
+    @property
+    def target(self) -> np.ndarray:
+        return self._target
+
+    @target.setter
+    def target(self, value: ArrayLike) -> None:
+        self._target[:] = np.asarray(value, dtype=float).reshape(3, 3)
 
     def error(self, config: Configuration) -> np.ndarray:
-        e: np.ndarray = pin.log3(self.target @ config.placement(self.frame).rotation.T)
+        e: np.ndarray = pin.log3(self._target @ config.placement(self.frame).rotation.T)
         return e
 
     def jacobian(self, config: Configuration) -> np.ndarray:

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import pinocchio as pin
+from numpy.typing import ArrayLike
 
 from ..configuration import Configuration
 from ..kernel import FrameSegment, PostureSegment
@@ -14,6 +17,8 @@ from .task import RowFiller, Task
 class PostureRows(RowFiller["PostureTask"]):
     """Posture rows: their Jacobian is a constant selection (written once), only e = q_ref − q changes."""
 
+    native = True
+
     def prepare(self, J: np.ndarray) -> None:
         for task, start, dim in zip(self.tasks, self.starts, self.dims):
             J[start:start + dim] = task.selection
@@ -23,12 +28,15 @@ class PostureRows(RowFiller["PostureTask"]):
         for task, start, dim in zip(self.tasks, self.starts, self.dims):
             np.subtract(task.ref, q_j, out=e[start:start + dim])
 
-    def native_segments(self, data: pin.Data, J: np.ndarray, e: np.ndarray, frames: list[FrameSegment],
-                        postures: list[PostureSegment]) -> None:
-        """Hand every task's e = q_ref − q to the compiled kernel: nothing is left for Python."""
+    def native_segments(self, data: pin.Data, J: np.ndarray, e: np.ndarray, w: np.ndarray, enabled: np.ndarray,
+                        frames: list[FrameSegment], postures: list[PostureSegment],
+                        ) -> Callable[[Configuration, np.ndarray, np.ndarray], None] | None:
+        """Every task's e = q_ref − q, shaping and weights to the compiled kernel: nothing is left for Python."""
         idx = [int(i) for i in self.robot.idx_q]
-        for task, start, dim in zip(self.tasks, self.starts, self.dims):
-            postures.append((idx, task.ref, e[start:start + dim]))
+        for k, (task, start, dim) in enumerate(zip(self.tasks, self.starts, self.dims)):
+            rows = slice(start, start + dim)
+            postures.append((idx, task.ref, e[rows], w[rows], task.weight, enabled[k:k + 1], *task.shaping_arrays()))
+        return None
 
 
 class PostureTask(Task):
@@ -36,36 +44,37 @@ class PostureTask(Task):
 
     Used as regularisation with a small weight: it resolves redundancy and keeps the solution
     near a nominal pose. It does not count toward convergence. As a hard task it freezes the
-    joints at q_ref (J Δq = e exactly), which is only useful with few joints.
+    joints at q_ref (J Δq = e exactly), which is only useful with few joints. ``ref`` is the
+    task's own array: assigning copies into it, writing into it moves it.
     """
 
     tracked = False
     row_filler = PostureRows
 
-    def __init__(self, robot: Robot, q_ref: np.ndarray, weight: float | np.ndarray = 1e-4,
+    def __init__(self, robot: Robot, q_ref: ArrayLike, weight: float | ArrayLike = 1e-4,
                  hard: bool = False, gain: float = 1.0):
-        super().__init__(weight, hard, gain)
         self.name = "posture"
         self.dim = robot.n_joints
         self._ref = np.asarray(q_ref, dtype=float)[robot.idx_q].copy()
         self.selection = np.zeros((robot.n_joints, robot.nv))
         self.selection[np.arange(robot.n_joints), robot.idx_v] = 1.0
+        super().__init__(weight, hard, gain)
 
     @property
     def ref(self) -> np.ndarray:
-        """The reference of the actuated joints (n_joints,); set in place (the QP's kernel reads it there)."""
+        """The reference of the actuated joints (n_joints,)."""
         ref: np.ndarray = self._ref
         return ref
 
     @ref.setter
-    def ref(self, value: np.ndarray) -> None:
+    def ref(self, value: ArrayLike) -> None:
         v = np.asarray(value, dtype=float)
         if v.shape != self._ref.shape:
             raise ValueError(f"posture reference must have shape {self._ref.shape}, got {v.shape}")
         self._ref[:] = v
 
     def error(self, config: Configuration) -> np.ndarray:
-        e: np.ndarray = self.ref - config.q[config.robot.idx_q]
+        e: np.ndarray = self._ref - config.q[config.robot.idx_q]
         return e
 
     def jacobian(self, config: Configuration) -> np.ndarray:

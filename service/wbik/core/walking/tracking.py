@@ -93,7 +93,6 @@ class TrackingIK:
         self.velocity = JointVelocityLimit(robot, 0.002, o.velocity_scale)
         self.solver = IKSolver(robot, tasks, [JointPositionLimit(robot), self.velocity],
                                damping=o.damping, backend=o.backend)
-        self.solver.builder.shaping(True)
 
     def _foot_weight(self, w: float) -> float | np.ndarray:
         return np.array([w] * 3 + [w * self.options.foot_orientation_weight] * 3) if self.flat else w
@@ -150,5 +149,4 @@ class TrackingIK:
                                           backend=s.backend, damping=s.damping))
         finally:
             s.add_limit(self.velocity)
-            s.builder.shaping(True)
         return result.q
