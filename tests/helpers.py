@@ -60,11 +60,12 @@ def method_step(method, config, tasks, limits, options=None):
     """One step of IK method ``method`` at ``config``: a fresh solver on these tasks and limits,
     with ``options`` (an IKOptions) for the method's parameters."""
     from wbik.core import IKSolver
+    from wbik.core.methods import make_method
     from wbik.core.problem import IKOptions
 
     options = options or IKOptions()
-    solver = IKSolver(config.robot, tasks, limits, method=method, damping=options.damping, backend=options.backend)
-    solver.options = options
+    chosen = method if method == "qp" else make_method(method, options)
+    solver = IKSolver(config.robot, tasks, limits, method=chosen, damping=options.damping, backend=options.backend)
     return solver.direction(config.q)
 
 

@@ -80,7 +80,7 @@ def test_planar3_ill_conditioned_step(backend):
     task = FramePositionTask("tip", config.position("tip") + [1e-3, -5e-4, 0.0])
     J, e = task.jacobian(config), task.error(config)
     exact = np.linalg.solve(J.T @ J + 1e-6 * np.eye(3), J.T @ e)
-    dq = solve_ik(config, [task], [JointPositionLimit(robot)], 1e-6, backend)
+    dq = solve_ik(config, [task], [JointPositionLimit(robot)], damping=1e-6, backend=backend)
     assert np.linalg.norm(dq - exact) <= 1e-8 * np.linalg.norm(exact)
 
 

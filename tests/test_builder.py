@@ -8,9 +8,8 @@ import pinocchio as pin
 import pytest
 
 from helpers import assert_same_qp, written_out_qp
-from wbik.core import Configuration, IKSolver, QPBuilder, QPError, kkt_residual, load_robot
+from wbik.core import Configuration, IKSolver, QPBuilder, QPError, kkt_residual, load_robot, make_backend, solve_ik
 from wbik.core.limits import ComSupportPolygonLimit, JointPositionLimit, JointVelocityLimit
-from wbik.core.solve_ik import build_qp, solve_ik, solve_qp
 from wbik.core.tasks import BasePoseTask, ComTask, FrameOrientationTask, FramePositionTask, PostureTask
 
 STEP_TOL = 1e-8
@@ -75,7 +74,7 @@ def test_gain_and_feedforward_shape_the_asked_change(go1):
         t.feedforward = np.linspace(-0.01, 0.01, t.dim)
     tasks[1].hard = True
     limits = [JointPositionLimit(go1)]
-    got = build_qp(stand, tasks, limits, 1e-6)
+    got = IKSolver(go1, tasks, limits, damping=1e-6).qp(stand.q)
     assert_same_qp(got, written_out_qp(stand, tasks, limits, 1e-6))
 
 
@@ -158,7 +157,7 @@ def test_hard_task(go1):
 
 def test_infeasible_hard_tasks_fail_as_values(go1):
     """Two hard tasks that contradict each other: the step reports the failure and moves nothing;
-    the functional API raises QPError."""
+    the backend called on that QP and the one-step function raise QPError."""
     stand = Configuration(go1, go1.q_stand)
     p = stand.position("FL_foot")
     tasks = [FramePositionTask("FL_foot", p + [0.5, 0, 0], hard=True),
@@ -169,7 +168,9 @@ def test_infeasible_hard_tasks_fail_as_values(go1):
         step = IKSolver(go1, tasks, limits, backend=backend).step(go1.q_stand)
         assert step.failed and step.message and np.array_equal(step.q, go1.q_stand) and not step.dq.any()
         with pytest.raises(QPError):
-            solve_qp(build_qp(stand, tasks, limits, 1e-6), backend)
+            make_backend(backend).solve(IKSolver(go1, tasks, limits).qp(stand.q))
+        with pytest.raises(QPError):
+            solve_ik(stand, tasks, limits, backend=backend)
 
 
 def test_unknown_backend(go1):
@@ -179,9 +180,10 @@ def test_unknown_backend(go1):
         IKSolver(go1, stance_tasks(go1), method="nope")
 
 
-def test_solve_ik_is_the_builder_plus_a_backend(go1):
+def test_solve_ik_is_the_minimiser_of_the_written_out_qp(go1):
     tasks = stance_tasks(go1, (0.01, 0.02, 0.0))
     config = Configuration(go1, go1.q_stand)
     qp = written_out_qp(config, tasks, [JointPositionLimit(go1)], 1e-6)
-    assert np.abs(solve_ik(config, tasks,
-                           [JointPositionLimit(go1)], 1e-6) - np.linalg.solve(qp.P, -qp.c)).max() <= STEP_TOL
+    exact = np.linalg.solve(qp.P, -qp.c)
+    assert np.abs(solve_ik(config, tasks, [JointPositionLimit(go1)], damping=1e-6) - exact).max() <= STEP_TOL
+    assert np.abs(solve_ik(config, tasks, damping=1e-6) - exact).max() <= STEP_TOL  # joint limits by default

@@ -8,9 +8,8 @@ import pinocchio as pin
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from wbik.core import Configuration, load_robot
+from wbik.core import Configuration, load_robot, solve_ik
 from wbik.core.limits import ComSupportPolygonLimit, JointPositionLimit, JointVelocityLimit, Limit
-from wbik.core.solve_ik import solve_ik
 from wbik.core.tasks import ComTask, FramePositionTask, PostureTask
 
 
@@ -30,7 +29,7 @@ def test_joint_position_limits_hold_after_a_step(seed, reach):
     rng = np.random.default_rng(seed)
     c = Configuration(robot, robot.random_q(rng))
     tasks = [FramePositionTask(f, c.position(f) + rng.normal(size=3) * reach) for f in robot.feet]
-    dq = solve_ik(c, tasks, [JointPositionLimit(robot)], 1e-6)
+    dq = solve_ik(c, tasks, [JointPositionLimit(robot)], damping=1e-6)
     qj = robot.joints_of(c.integrate(dq))
     assert np.all(qj >= robot.q_min - 1e-8) and np.all(qj <= robot.q_max + 1e-8)
 
@@ -50,9 +49,9 @@ def test_joint_velocity_limit_bounds_the_step(dt):
     c = Configuration(robot, robot.q_stand)
     # Feet spread outward: the base alone cannot do that, the joints must move.
     tasks = [FramePositionTask(f, c.position(f) * [1.5, 1.5, 1.0]) for f in robot.feet]
-    free = solve_ik(c, tasks, [JointPositionLimit(robot)], 1e-6)
+    free = solve_ik(c, tasks, [JointPositionLimit(robot)], damping=1e-6)
     assert np.any(np.abs(free[robot.idx_v]) > robot.v_max * dt)   # without the limit the step is too fast
-    dq = solve_ik(c, tasks, [JointPositionLimit(robot), JointVelocityLimit(robot, dt)], 1e-6)
+    dq = solve_ik(c, tasks, [JointPositionLimit(robot), JointVelocityLimit(robot, dt)], damping=1e-6)
     step = np.abs(dq[robot.idx_v])
     assert np.all(step <= robot.v_max * dt + 1e-9)
     assert np.any(step >= robot.v_max * dt * 0.999)   # some joint runs at its limit: the bound is active
@@ -139,7 +138,7 @@ def test_com_is_held_inside_the_shrunk_polygon():
     limits = [JointPositionLimit(robot), lim]
     c = Configuration(robot, q)
     for _ in range(30):
-        dq = solve_ik(c, feet + [pull, PostureTask(robot, robot.q_stand, 1e-3)], limits, 1e-6)
+        dq = solve_ik(c, feet + [pull, PostureTask(robot, robot.q_stand, 1e-3)], limits, damping=1e-6)
         c = Configuration(robot, robot.clip(c.integrate(dq)))
         assert lim.signed_distance(com_xy(robot, c.q)) > margin - 5e-3   # linearisation error of a big first step only
     d = lim.signed_distance(com_xy(robot, c.q))

@@ -12,7 +12,7 @@ from wbik.core import Configuration, IKSolver, load_robot
 from wbik.core.diagnostics import total_manipulability
 from wbik.core.kinematics import fd_jacobian_of
 from wbik.core.limits import JointPositionLimit, JointVelocityLimit
-from wbik.core.methods import METHOD_NAMES, METHODS, Method
+from wbik.core.methods import METHOD_NAMES, METHODS, Method, make_method
 from wbik.core.methods.base import gradient, line_search
 from wbik.core.methods.newton import NewtonMethod
 from wbik.core.methods.nullspace import manipulability_gradient
@@ -26,8 +26,28 @@ LINE_SEARCH = ["jacobian_transpose", "gauss_newton", "newton"]
 
 def test_registry_has_every_method_with_one_interface():
     assert sorted(METHOD_NAMES) == sorted(ALL) and METHOD_NAMES[0] == "qp"  # the QP is the solver's own step
-    for name, m in METHODS.items():
-        assert isinstance(m, Method) and m.name == name
+    for name, kind in METHODS.items():
+        assert issubclass(kind, Method) and kind.name == name
+        a, b = make_method(name), make_method(name, IKOptions())
+        assert isinstance(a, kind) and a is not b  # one instance per solver: its state is its own
+    with pytest.raises(ValueError, match="unknown method"):
+        make_method("nope")
+
+
+def test_a_methods_parameters_are_its_own_and_a_solve_sets_them():
+    """The method object holds its parameters; a solve's options set them, and they stay set."""
+    robot = load_robot("planar3")
+    solver = IKSolver(robot, [FramePositionTask("tip", np.array([1.5, 1.0, 0.0]))], method="dls")
+    dls = solver.method_object
+    assert dls.dls_lambda == IKOptions().dls_lambda
+    solver.solve(robot.q_stand, IKOptions(method="dls", dls_lambda=0.3))
+    assert solver.method_object is dls and dls.dls_lambda == 0.3
+    solver.method = "dls"  # the same method by name: the same object, its parameters kept
+    assert solver.method_object is dls
+    solver.solve(robot.q_stand)  # no options: the solver's method as it is
+    assert solver.method == "dls" and dls.dls_lambda == 0.3
+    solver.solve(robot.q_stand, IKOptions())  # options: their method (the QP by default)
+    assert solver.method == "qp" and solver.method_object is None
 
 
 def stance_problem(robot, rng, spread=0.3, posture=1e-3):
@@ -186,13 +206,13 @@ def test_nullspace_motion_raises_manipulability_without_moving_the_foot():
 
 def test_weighted_pinv_metric():
     robot = load_robot("go1")
-    m = metric_diagonal(robot, IKOptions())
+    m = metric_diagonal(robot)
     assert m.shape == (robot.nv,) and np.all(m[:6] == 1.0)
     calf = robot.idx_v[2]
     assert m[calf] > m[robot.idx_v[1]]   # the slower calf (20 rad/s vs 30) costs more to move
-    assert metric_diagonal(robot, IKOptions(metric=tuple(range(1, 19)))) == pytest.approx(np.arange(1, 19))
+    assert metric_diagonal(robot, tuple(range(1, 19))) == pytest.approx(np.arange(1, 19))
     with pytest.raises(ValueError):
-        metric_diagonal(robot, IKOptions(metric=(1.0, 2.0)))
+        metric_diagonal(robot, (1.0, 2.0))
 
 
 def test_placo_step_agrees_with_the_qp_step():

@@ -6,9 +6,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from wbik.core import Configuration, load_robot
+from wbik.core import Configuration, available_backends, load_robot
 from wbik.core.methods import METHODS
-from wbik.core.solve_ik import available_backends
 from wbik.server.codec import MAX_TIME_BUDGET_S, request_to_problem
 from wbik.server.errors import RequestError
 from wbik.v1 import solve_pb2

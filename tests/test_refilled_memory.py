@@ -12,7 +12,7 @@ import os
 
 import numpy as np
 
-from wbik.core import IKSolver, load_robot
+from wbik.core import Configuration, load_robot, solve
 from wbik.core.problem import FrameTarget, IKProblem
 from wbik.core.walking import BaseCommand, WalkingController
 from wbik.server import codec
@@ -39,10 +39,10 @@ def _growth(fill) -> float:
 
 def test_the_reply_encoder_keeps_its_memory():
     robot = load_robot("go1")
-    solver, encoder = IKSolver(robot), codec.ReplyEncoder(robot)
-    solver.config.update(robot.q_stand)
-    feet = [FrameTarget(f, solver.config.placement(f).translation + [0.01, 0.0, 0.0]) for f in robot.feet]
-    result = solver.solve_problem(IKProblem(feet=feet))
+    encoder = codec.ReplyEncoder(robot)
+    stand = Configuration(robot, robot.q_stand)
+    feet = [FrameTarget(f, stand.position(f) + [0.01, 0.0, 0.0]) for f in robot.feet]
+    result = solve(robot, IKProblem(feet=feet))
     last: list[bytes] = []
 
     def fill(k: int) -> None:   # a request of its own each time, as the service decodes them

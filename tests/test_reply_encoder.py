@@ -14,7 +14,7 @@ import math
 import numpy as np
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from wbik.core import IKSolver, load_robot
+from wbik.core import Configuration, load_robot, solve
 from wbik.core.diagnostics import LegDiagnostics
 from wbik.core.problem import IKResult, SolveStatus
 from wbik.server import codec
@@ -101,16 +101,16 @@ def test_real_solves_round_trip_through_the_encoder():
     other: each reply parses back to its own result."""
     from wbik.core.problem import BaseTarget, FrameTarget, IKProblem
 
-    solver, encoder = IKSolver(GO1), codec.ReplyEncoder(GO1)
-    solver.config.update(GO1.q_stand)
-    stand = {f: solver.config.placement(f).translation.copy() for f in GO1.feet}
+    encoder = codec.ReplyEncoder(GO1)
+    config = Configuration(GO1, GO1.q_stand)
+    stand = {f: config.position(f) for f in GO1.feet}
     base = BaseTarget(GO1.q_stand[:3] + [0.0, 0.0, -0.02], np.array([0.0, 0.0, 0.0, 1.0]))
     problems = [IKProblem(feet=[FrameTarget(f, p) for f, p in stand.items()], base=base),
                 IKProblem(feet=[FrameTarget(f, stand[f] + [0.02, 0.0, 0.03]) for f in GO1.feet[:2]]),
                 IKProblem(base=base),
                 IKProblem(feet=[FrameTarget(f, p) for f, p in stand.items()], base=base)]
     for k, problem in enumerate(problems):
-        result = solver.solve_problem(problem)
+        result = solve(GO1, problem)
         req = make_request({t.frame: t.position.tolist() for t in problem.feet}, request_id=f"r{k}")
         data = encoder.encode(req, result, "")
         assert data == reference(GO1, req, result, "")
@@ -123,13 +123,12 @@ def test_real_solves_round_trip_through_the_encoder():
 
 
 def test_a_fixed_base_reply_has_no_base():
-    solver, encoder = IKSolver(PLANAR), codec.ReplyEncoder(PLANAR)
+    encoder = codec.ReplyEncoder(PLANAR)
     from wbik.core.problem import FrameTarget, IKProblem
 
     foot = PLANAR.feet[0]
-    solver.config.update(PLANAR.q_stand)
-    target = solver.config.placement(foot).translation + [0.05, 0.0, 0.05]
-    result = solver.solve_problem(IKProblem(feet=[FrameTarget(foot, target)]))
+    target = Configuration(PLANAR, PLANAR.q_stand).position(foot) + [0.05, 0.0, 0.05]
+    result = solve(PLANAR, IKProblem(feet=[FrameTarget(foot, target)]))
     req = solve_pb2.SolveRequest(request_id="p")
     data = encoder.encode(req, result, "")
     assert data == reference(PLANAR, req, result, "")

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import sys
 import threading
 import time
 
@@ -10,13 +9,11 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from wbik.core import Configuration, IKSolver, SolveStatus, load_robot, solve
+from wbik.core import Configuration, IKSolver, SolveStatus, load_robot, solve, solver as solver_module
 from wbik.core.limits import JointPositionLimit
 from wbik.core.methods import METHOD_NAMES
 from wbik.core.problem import BaseTarget, FrameTarget, IKOptions, IKProblem
 from wbik.core.tasks import FramePositionTask
-
-solve_mod = sys.modules["wbik.core.solve"]
 
 
 @pytest.fixture(scope="module")
@@ -107,22 +104,30 @@ def test_planar_arm(go1):
     assert 0.5 <= far.residuals["tip"] < 0.51
 
 
+def fresh_solve(robot, p):
+    """``p`` solved by a solver made for it alone: its tasks, limits, damping, backend and options."""
+    o = p.options
+    return IKSolver(robot, p.tasks(robot), p.limits(robot), damping=o.damping, backend=o.backend).solve(p.seed, o)
+
+
 @pytest.mark.parametrize("backend", ["daqp", "proxqp"])
-def test_a_reused_solver_gives_the_answer_of_a_fresh_one(go1, backend):
-    """A service worker holds one solver for every request; a sequence of different requests gives
-    what each request solved by a fresh solver gives: the same bits with daqp; with proxqp the same
-    to 1e-9 (an iterative backend's last bits depend on its warm start)."""
+def test_a_kept_solver_gives_the_answer_of_a_fresh_one(go1, backend):
+    """``solve`` keeps a solver per problem layout for every request; a sequence of different requests
+    (targets, weights, posture weights, with and without a base) gives what each request solved by
+    a fresh solver gives: the same bits with daqp; with proxqp the same to 1e-9 (an iterative
+    backend's last bits depend on its warm start)."""
     rng = np.random.default_rng(5)
     problems = []
-    for _ in range(4):
+    for k in range(6):
         c = Configuration(go1, go1.random_q(rng))
-        problems.append(IKProblem(feet=[FrameTarget(f, c.position(f)) for f in go1.feet],
-                                  base=BaseTarget(go1.q_stand[:3], go1.q_stand[3:7]),
-                                  options=IKOptions(tolerance=1e-5, restarts=5, time_budget_s=0.0, backend=backend)))
-    held = IKSolver(go1)
-    in_sequence = [held.solve_problem(p) for p in problems]
+        base = BaseTarget(go1.q_stand[:3], go1.q_stand[3:7], 1.0 + k) if k % 3 else None
+        problems.append(IKProblem(feet=[FrameTarget(f, c.position(f), 1.0 + 0.5 * (k % 2)) for f in go1.feet],
+                                  base=base,
+                                  options=IKOptions(tolerance=1e-5, restarts=5, time_budget_s=0.0, backend=backend,
+                                                    posture_weight=1e-4 * (1 + k % 2))))
+    in_sequence = [solve(go1, p) for p in problems]
     for p, seq in zip(problems, in_sequence):
-        fresh = IKSolver(go1).solve_problem(p)
+        fresh = fresh_solve(go1, p)
         assert fresh.status is seq.status and fresh.restarts == seq.restarts
         if backend == "daqp":
             assert fresh.iterations == seq.iterations and np.array_equal(fresh.q, seq.q)
@@ -194,7 +199,7 @@ def test_cpu_time_is_within_the_solve_time_and_shows_waiting(go1, monkeypatch):
     assert alone.restarts > 0  # the long solve it was meant to be
 
     lock, arrived, waited = threading.Lock(), threading.Event(), []
-    diagnostics = solve_mod.leg_diagnostics
+    diagnostics = solver_module.leg_diagnostics
 
     def blocked_diagnostics(*args, **kwargs):
         arrived.set()
@@ -211,7 +216,7 @@ def test_cpu_time_is_within_the_solve_time_and_shows_waiting(go1, monkeypatch):
     lock.acquire()
     holder = threading.Thread(target=hold)
     holder.start()
-    monkeypatch.setattr(solve_mod, "leg_diagnostics", blocked_diagnostics)
+    monkeypatch.setattr(solver_module, "leg_diagnostics", blocked_diagnostics)
     try:
         contended = solve(go1, problem)
     finally:

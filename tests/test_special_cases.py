@@ -24,8 +24,8 @@ from helpers import cost_of, method_step
 from wbik.core import Configuration, IKSolver, load_robot
 from wbik.core.kinematics import fd_jacobian_of
 from wbik.core.limits import JointPositionLimit
-from wbik.core.methods import METHODS
 from wbik.core.methods.base import gradient
+from wbik.core.methods.nullspace import NullspaceMethod
 from wbik.core.problem import IKOptions
 from wbik.core.tasks import FramePositionTask, Task
 
@@ -83,8 +83,7 @@ def check_all(config, J, e, rng, limits=()):
     metric = ConstantTask(np.diag(np.sqrt(M)), np.zeros(n), tracked=False)
     assert qp(config, [hard_task, metric], 0.0) == pytest.approx(wp, abs=TOL)
     # nullspace ↔ QP with cost ½‖Δq − q̇₀‖² (a constant soft task with J = I, e = q̇₀) and the hard task.
-    ns = METHODS["nullspace"]
-    qd0 = ns.secondary(robot, config.q, IKOptions(nullspace_gain=0.7))
+    qd0 = NullspaceMethod(nullspace_gain=0.7).secondary(robot, config.q)
     assert np.linalg.norm(qd0) > 1e-3   # the secondary objective is not trivially zero
     ns_step = method_step("nullspace", config, [soft], list(limits), IKOptions(nullspace_gain=0.7))
     assert ns_step == pytest.approx(Jp @ e + (np.eye(n) - Jp @ J) @ qd0, abs=TOL)

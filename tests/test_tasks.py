@@ -8,11 +8,10 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from wbik.core import Configuration, load_robot
+from wbik.core import Configuration, IKSolver, load_robot, solve_ik
 from wbik.core.kinematics import fd_jacobian_of
 from wbik.core.limits import JointPositionLimit
 from wbik.core.robot import planar2
-from wbik.core.solve_ik import build_qp, solve_ik
 from wbik.core.tasks import (
     BasePoseTask,
     ComTask,
@@ -89,11 +88,11 @@ def test_weight_scales_the_qp_cost():
     c = Configuration(robot, robot.q_stand)
     t1 = FramePositionTask("FL_foot", np.array([0.2, 0.1, 0.05]), weight=1.0)
     t3 = FramePositionTask("FL_foot", np.array([0.2, 0.1, 0.05]), weight=3.0)
-    qp1 = build_qp(c, [t1], [], 0.0)
-    qp3 = build_qp(c, [t3], [], 0.0)
+    qp1 = IKSolver(robot, [t1], [], damping=0.0).qp(c.q)
+    qp3 = IKSolver(robot, [t3], [], damping=0.0).qp(c.q)
     assert qp3.P == pytest.approx(9 * qp1.P) and qp3.c == pytest.approx(9 * qp1.c)
     rows = FramePositionTask("FL_foot", np.zeros(3), weight=np.array([1.0, 2.0, 0.0]))
-    qpr = build_qp(c, [rows], [], 0.0)
+    qpr = IKSolver(robot, [rows], [], damping=0.0).qp(c.q)
     J = rows.jacobian(c)
     assert qpr.P == pytest.approx(J.T @ np.diag([1.0, 4.0, 0.0]) @ J)
     with pytest.raises(ValueError):
@@ -125,7 +124,7 @@ def test_hard_task_is_met_exactly_by_the_qp_step(make):
     hard = make(robot, c)
     soft = FramePositionTask("FL_foot", c.position("FL_foot") + [-0.1, 0.1, 0.1], weight=10.0)
     posture = PostureTask(robot, robot.q_stand, 1e-3)
-    dq = solve_ik(c, [hard, soft, posture], [JointPositionLimit(robot)], 1e-6)
+    dq = solve_ik(c, [hard, soft, posture], [JointPositionLimit(robot)], damping=1e-6)
     assert hard.jacobian(c) @ dq == pytest.approx(hard.error(c), abs=1e-7)
 
 
@@ -137,7 +136,8 @@ def test_com_task_moves_the_com_to_its_target():
     feet = [FramePositionTask(f, c.position(f), hard=True) for f in robot.feet]
     com = ComTask(target, 1.0)
     for _ in range(20):
-        dq = solve_ik(c, feet + [com, PostureTask(robot, robot.q_stand, 1e-4)], [JointPositionLimit(robot)], 1e-6)
+        dq = solve_ik(c, feet + [com, PostureTask(robot, robot.q_stand, 1e-4)], [JointPositionLimit(robot)],
+                      damping=1e-6)
         c = Configuration(robot, robot.clip(c.integrate(dq)))
     assert np.linalg.norm(com.error(c)) < 1e-6
     assert max(np.linalg.norm(t.error(c)) for t in feet) < 1e-6

@@ -272,7 +272,7 @@ def test_tracking_feedforward_tracks_a_moving_target_exactly():
 
 
 def test_tracking_step_is_the_core_qp_written_out():
-    """The walking controller's step is seed 001 eq. 25 posed as the core's QP: P and c written out
+    """The walking controller's step is the discrete closed-loop IK law posed as the core's QP: P and c written out
     here by hand from the Jacobians (feet, base, posture, damping), its minimiser integrated, equals
     TrackingIK's next configuration; and the same tasks through the functional solve_ik agree."""
     robot = load_robot("go1")
@@ -315,7 +315,7 @@ def test_tracking_step_is_the_core_qp_written_out():
     expected = pin.integrate(robot.model, q, dq)
     assert np.abs(q_next - expected).max() <= 1e-10
     # the same tasks and limits through the functional API, with gains and feedforward applied
-    dq2 = solve_ik(c, ik.solver.tasks, ik.solver.limits, o.damping)
+    dq2 = solve_ik(c, ik.solver.tasks, ik.solver.limits, damping=o.damping)
     assert np.abs(dq2 - dq).max() <= 1e-10
 
 

@@ -13,6 +13,10 @@ Two sections:
   violated bound and calls the backend; a third wbik row forces the backend on the served
   problem too). Timed in interleaved rounds so that machine noise hits all alike. Targets: as
   served ≤ 2 × placo; solver called ≤ 3 × placo; ≥ 5 × faster than pink with the same backend.
+* ``ik one-shot`` — the one-shot calls against the held solver they stand for, on the served
+  stance problem, interleaved: ``solve_ik(config, tasks)`` against ``IKSolver.step(q)`` (one step),
+  and ``solve(robot, problem)`` against a held ``IKSolver.solve(seed, options)`` (a whole solve, its
+  warm start dropped as ``solve`` drops it). Target: each ≤ 1.5 × the held solver's p50.
 * ``ik reach`` — 200 whole-body Go1 targets (feet placed by FK of random in-limit joint
   configurations, base at its standing pose; seeded), tolerance 1e-5 m, from the standing pose:
   the share reached (every foot and the base within tolerance) and time per target for wbik
@@ -38,7 +42,9 @@ if str(HERE) not in sys.path:
     sys.path.insert(0, str(HERE))
 
 SECTION_STEP = "ik step"
+SECTION_ONESHOT = "ik one-shot"
 SECTION_REACH = "ik reach"
+ONESHOT_TARGET = 1.5
 STANCE_DROP = 0.03
 POSTURE_WEIGHT = 1e-4
 DAMPING = 1e-6
@@ -88,11 +94,10 @@ class WbikStep:
 
     def __init__(self, robot, feet, base_pos, base_quat, backend="daqp", shortcut=True, q0=None):
         from wbik.core import IKSolver
-        from wbik.core.solve import build_tasks
 
         self.q0 = robot.q_stand.copy() if q0 is None else np.asarray(q0, dtype=float).copy()
         problem = wbik_problem(robot, feet, base_pos, base_quat)
-        self.solver = IKSolver(robot, build_tasks(robot, problem), damping=DAMPING, backend=backend, shortcut=shortcut)
+        self.solver = IKSolver(robot, problem.tasks(robot), damping=DAMPING, backend=backend, shortcut=shortcut)
 
     def __call__(self):
         return self.solver.step(self.q0)
@@ -317,14 +322,58 @@ def step_rows(quick: bool, progress=print) -> list[dict]:
     return rows
 
 
+# -- one-shot calls ---------------------------------------------------------------------------
+def oneshot_rows(quick: bool, progress=print) -> list[dict]:
+    from harness import pct
+
+    from wbik.core import Configuration, IKSolver, solve, solve_ik
+
+    robot = _robot()
+    feet, base_pos, base_quat = stance_targets(robot)
+    problem = wbik_problem(robot, feet, base_pos, base_quat)
+    q = robot.q_stand.copy()
+    config = Configuration(robot, q)
+    tasks = problem.tasks(robot)
+    stepper = IKSolver(robot, tasks, damping=DAMPING)
+    o = problem.options
+    held = IKSolver(robot, problem.tasks(robot), problem.limits(robot), damping=o.damping, backend=o.backend)
+
+    def held_solve():
+        held.reset()
+        return held.solve(problem.seed, o)
+
+    calls = 2000 if quick else 20000
+    pairs = {  # one-shot call / held solver: (the call, the held solver's, their answers, calls timed)
+        "solve_ik(config, tasks) / IKSolver.step(q)": (lambda: solve_ik(config, tasks, damping=DAMPING),
+                                                       lambda: stepper.step(q), lambda a, b: (a, b.dq), calls),
+        "solve(robot, problem) / IKSolver.solve(seed, options)": (lambda: solve(robot, problem), held_solve,
+                                                                  lambda a, b: (a.q, b.q), calls // 10),
+    }
+    rows = []
+    for label, (call, ref, answers, n) in pairs.items():
+        np.testing.assert_array_equal(*answers(call(), ref()))  # the same answer, to the bit
+        progress(f"one-shot: {label}, 2 × {n} calls, interleaved")
+        lat = interleaved({"call": call, "held": ref}, n)
+        med = {k: pct(v)["p50"] for k, v in lat.items()}
+        one, held_name = label.split(" / ")
+        rows.append({"section": SECTION_ONESHOT, "metric": f"p50 {one}", "value": med["call"], "unit": "us",
+                     "samples": lat["call"][:5000]})
+        rows.append({"section": SECTION_ONESHOT, "metric": f"p50 held {held_name}", "value": med["held"],
+                     "unit": "us", "samples": lat["held"][:5000]})
+        ratio = med["call"] / med["held"]
+        rows.append({"section": SECTION_ONESHOT, "metric": f"{label} (p50)", "value": ratio, "unit": "x",
+                     "anchor": {"name": f"held {held_name} p50 (µs)", "value": med["held"]},
+                     "target": f"<= {ONESHOT_TARGET:g}", "passed": ratio <= ONESHOT_TARGET})
+    return rows
+
+
 # -- reach ------------------------------------------------------------------------------------
 def reach_rows(quick: bool, progress=print) -> list[dict]:
     from harness import pct
 
-    from wbik.core import IKSolver
+    from wbik.core import solve
 
-    robot = _robot()
-    solver = IKSolver(robot)  # one solver for every target, as a service worker holds one
+    robot = _robot()  # every target solved as the service solves a request (a solver kept per layout)
     n = 40 if quick else 200
     targets = reach_targets(robot, n)
     base_pos, base_quat = robot.q_stand[:3].copy(), robot.q_stand[3:7].copy()
@@ -333,7 +382,7 @@ def reach_rows(quick: bool, progress=print) -> list[dict]:
     def run_wbik(**opts):
         ok, lat, its, rs = 0, [], [], []
         for feet in targets:
-            res = solver.solve_problem(wbik_problem(robot, feet, base_pos, base_quat, tolerance=TOLERANCE, **opts))
+            res = solve(robot, wbik_problem(robot, feet, base_pos, base_quat, tolerance=TOLERANCE, **opts))
             ok += res.status.name == "CONVERGED"
             lat.append(res.solve_time_s * 1e6)
             its.append(res.iterations)
@@ -425,18 +474,20 @@ def reach_rows(quick: bool, progress=print) -> list[dict]:
 def run(args) -> list[dict]:
     quick = bool(getattr(args, "quick", False))
     progress = getattr(args, "progress", print)
-    return step_rows(quick, progress) + reach_rows(quick, progress)
+    return step_rows(quick, progress) + oneshot_rows(quick, progress) + reach_rows(quick, progress)
 
 
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true")
-    p.add_argument("--only", choices=("step", "reach"))
+    p.add_argument("--only", choices=("step", "oneshot", "reach"))
     a = p.parse_args(argv)
     a.progress = lambda m: print(m, file=sys.stderr, flush=True)
     rows = []
     if a.only in (None, "step"):
         rows += step_rows(a.quick, a.progress)
+    if a.only in (None, "oneshot"):
+        rows += oneshot_rows(a.quick, a.progress)
     if a.only in (None, "reach"):
         rows += reach_rows(a.quick, a.progress)
     for r in rows:

@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-from wbik.core import Configuration, IKSolver, load_robot
+from wbik.core import Configuration, IKSolver, load_robot, solve
 from wbik.core.limits import JointPositionLimit
 from wbik.core.methods import METHOD_NAMES
 from wbik.core.problem import BaseTarget, FrameTarget, IKOptions, IKProblem, SolveStatus
@@ -37,7 +37,6 @@ def _step_times(robot, name, repeats):
 
 
 def _reach(robot, name, targets):
-    solver = IKSolver(robot)
     ok = 0
     for q in targets:
         c = Configuration(robot, q)
@@ -46,7 +45,7 @@ def _reach(robot, name, targets):
             base=BaseTarget(robot.q_stand[:3], robot.q_stand[3:7]),
             options=IKOptions(method=name, tolerance=1e-5, max_iterations=100),
         )
-        ok += solver.solve_problem(problem).status is SolveStatus.CONVERGED
+        ok += solve(robot, problem).status is SolveStatus.CONVERGED
     return ok / len(targets)
 
 

@@ -45,13 +45,16 @@ OVERHEAD_TARGET_US = 150.0  # p50 round trip − bare get − solve in process
 
 def measure_solve(n: int, duration: float) -> tuple[list[float], int]:
     """In-process solve times (µs) of the stance problem, and the reply size in bytes."""
-    from wbik.core import IKSolver, load_robot
+    from wbik.core import load_robot, solve as solve_problem
     from wbik.server import codec
 
     robot = load_robot("go1")
     req = stance_request()
     problem, note = codec.request_to_problem(robot, req)
-    solve = IKSolver(robot).solve_problem  # held, as the service holds its own
+
+    def solve(p):  # as the service solves it (a solver kept for the problem's layout)
+        return solve_problem(robot, p)
+
     for _ in range(20):
         solve(problem)
     out, t_end = [], time.monotonic() + duration

@@ -303,7 +303,7 @@ def role_mix(args) -> int:
     import numpy as np
     from harness import stance_request
 
-    from wbik.core import IKSolver, load_robot
+    from wbik.core import load_robot, solve as solve_problem
     from wbik.server import codec
     from wbik.server.service import SolveHandler
     from wbik.server.zenoh_config import ZenohOptions
@@ -316,7 +316,9 @@ def role_mix(args) -> int:
     robot = load_robot("go1")
     req = stance_request(request_id="mix")
     problem, _ = codec.request_to_problem(robot, req)
-    solve = IKSolver(robot).solve_problem  # held, as the service holds its own
+    def solve(p):  # as the service solves it (a solver kept for the problem's layout)
+        return solve_problem(robot, p)
+
     handler = SolveHandler(robot)
     sessions = {}
     for s in series:
@@ -446,12 +448,11 @@ def role_pipe(args) -> int:
     on this machine by itself (the ``pipe`` series of ``mix``)."""
     from harness import stance_request
 
-    from wbik.core import IKSolver, load_robot
+    from wbik.core import load_robot, solve
     from wbik.server import codec
 
     robot = load_robot("go1")
     problem, _ = codec.request_to_problem(robot, stance_request())
-    solver = IKSolver(robot)
     r, w = sys.stdin.fileno(), sys.stdout.fileno()
     os.set_blocking(r, False)
     window = max(0.0, args.busy_poll_us) * 1e-6
@@ -462,7 +463,7 @@ def role_pipe(args) -> int:
         except EOFError:
             return 0
         if op == b"s":
-            solver.solve_problem(problem)
+            solve(robot, problem)
         os.write(w, b"r")
 
 

@@ -1,15 +1,26 @@
-"""What a solve is asked (IKProblem) and what it answers (IKResult)."""
+"""What a solve is asked (IKProblem, IKOptions) and what it answers (IKResult).
+
+An :class:`IKProblem` is targets as data — feet positions, a base pose, a seed and options — the
+shape in which the service receives them. :meth:`IKProblem.tasks` and :meth:`IKProblem.limits`
+are the tasks and limits it asks for; :func:`wbik.core.solve` solves one on a solver kept for
+problems of its layout (:meth:`IKProblem.layout`).
+"""
 
 from __future__ import annotations
 
 import enum
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
+import pinocchio as pin
+
+from .limits import ComSupportPolygonLimit, JointPositionLimit, JointVelocityLimit, Limit
+from .tasks import BasePoseTask, FramePositionTask, PostureTask, Task
 
 if TYPE_CHECKING:
     from .diagnostics import LegDiagnostics
+    from .robot import Robot
 
 
 class SolveStatus(enum.Enum):
@@ -20,6 +31,12 @@ class SolveStatus(enum.Enum):
 
 @dataclass
 class IKOptions:
+    """How to solve. A solve's own fields: ``max_iterations``, ``tolerance``, the restarts' and the
+    method's (``method``, ``dls_lambda``, ``metric``, ``nullspace_gain``; ``damping`` for the
+    gauss_newton and newton methods). A problem's fields, read by :func:`wbik.core.solve` when it
+    sets up the solver: ``backend``, ``damping``, ``posture_weight``, ``dt``, ``com_in_support``,
+    ``support_margin``."""
+
     method: str = "qp"
     backend: str = "daqp"
     max_iterations: int = 100
@@ -92,6 +109,57 @@ class IKProblem:
     base: BaseTarget | None = None
     seed: np.ndarray | None = None
     options: IKOptions = field(default_factory=IKOptions)
+
+    def tasks(self, robot: Robot) -> list[Task]:
+        """The feet targets, the base target (if any) and the posture pull (if weighted), in this order."""
+        tasks: list[Task] = [FramePositionTask(t.frame, t.position, t.weight) for t in self.feet]
+        b = self.base
+        if b is not None:
+            tasks.append(BasePoseTask.from_xyzquat(robot.base_frame, b.position, b.quat_xyzw, b.weight))
+        if self.options.posture_weight > 0:
+            tasks.append(PostureTask(robot, robot.q_stand, self.options.posture_weight))
+        return tasks
+
+    def limits(self, robot: Robot) -> list[Limit]:
+        """Joint position limits always; joint velocity limits over ``options.dt`` when it is set; the
+        CoM-in-support-polygon rows (the polygon of the feet targets) when ``options.com_in_support``."""
+        o = self.options
+        limits: list[Limit] = [JointPositionLimit(robot)]
+        if o.dt > 0:
+            limits.append(JointVelocityLimit(robot, o.dt))
+        if o.com_in_support:
+            limits.append(ComSupportPolygonLimit(robot, [t.position for t in self.feet], o.support_margin))
+        return limits
+
+    def layout(self) -> tuple[object, ...]:
+        """What fixes the tasks' and limits' structure, apart from values a solver takes in place
+        (targets, weights, the posture weight, dt, damping): two problems of one layout can share a
+        solver. The backend and the method are part of it: each keeps state of its own."""
+        o = self.options
+        return (tuple(t.frame for t in self.feet), self.base is not None, o.posture_weight > 0, o.dt > 0,
+                o.com_in_support, o.backend, o.method)
+
+    def move(self, tasks: list[Task], limits: list[Limit]) -> None:
+        """Put this problem's values into ``tasks`` and ``limits`` made by :meth:`tasks` and :meth:`limits`
+        for a problem of the same layout (the CoM polygon's limit excepted: its rows change with the feet)."""
+        o = self.options
+        for task, t in zip(tasks, self.feet):
+            cast(FramePositionTask, task).target = t.position
+            task.weight = t.weight
+        k = len(self.feet)
+        b = self.base
+        if b is not None:
+            base = cast(BasePoseTask, tasks[k])
+            q = np.asarray(b.quat_xyzw, dtype=float)
+            base.target = pin.SE3(pin.Quaternion(q[3], q[0], q[1], q[2]).normalized().matrix(),
+                                  np.asarray(b.position, dtype=float))
+            base.weight = b.weight
+            k += 1
+        if o.posture_weight > 0:
+            tasks[k].weight = o.posture_weight
+        for lim in limits:
+            if isinstance(lim, JointVelocityLimit):
+                lim.dt = o.dt
 
 
 @dataclass

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import zenoh
 
-from wbik.core import IKSolver, Robot
+from wbik.core import Robot, solve
 from wbik.v1 import solve_pb2
 
 from wbik_client import protocol as keyexprs
@@ -55,7 +55,6 @@ class SolveHandler:
         self.mcap = mcap
         self.workspace = workspace  # a server.workspace.WorkspaceBox, or None: no fence
         self._topic = topic or f"/{keyexprs.solve(robot.name)}"
-        self.solver = IKSolver(robot)         # this handler's: tasks, buffers and backend, reused request after request
         self.options_memo = codec.OptionsMemo()
         self.encoder = codec.ReplyEncoder(robot)
 
@@ -74,7 +73,7 @@ class SolveHandler:
             problem, note = codec.request_to_problem(self.robot, req, self.options_memo)
             if self.workspace is not None:
                 self._check_workspace(problem, req.request_id)
-            result = self.solver.solve_problem(problem)
+            result = solve(self.robot, problem)  # on this thread's solver for the problem's layout
             out = self.encoder.encode(req, result, note)
             if self.mcap is not None:
                 self._tap("reply", solve_pb2.SolveReply, out, time.time_ns(), stamp, taps)

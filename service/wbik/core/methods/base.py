@@ -7,6 +7,10 @@ works on is
 
     f(q) = ½ Σ_i ‖W_i e_i(q)‖² = ½ ‖e_w‖²,     ∇f = −J_wᵀ e_w         (J_i = −∂e_i/∂Δq)
 
+A method object carries its own parameters (DLS's λ, the weighted pseudoinverse's metric, ...) and
+whatever it keeps between steps (placo's robot wrapper): a solver holds one per method it runs, and
+a solve sets its parameters from the solve's options (:meth:`Method.configure`).
+
 The QP (the solver's own step, method ``qp``) keeps hard tasks as equalities and limits as
 constraints; the other methods treat hard tasks like soft ones (their weights apply) and respect
 joint limits by clipping the step into the box lb ≤ Δq ≤ ub of the limits (only the box: general
@@ -24,6 +28,7 @@ import pinocchio as pin
 
 if TYPE_CHECKING:
     from ..builder import QPBuilder
+    from ..problem import IKOptions
     from ..robot import Robot
     from ..solver import IKSolver
 
@@ -37,12 +42,15 @@ class Method:
     """One IK step: ``step(solver, builder) -> Δq``.
 
     ``builder`` holds the rows filled at ``solver.config`` (the configuration of the step);
-    ``solver.options`` are the solve's :class:`~wbik.core.problem.IKOptions`; ``solver.cost_at(q)``
-    evaluates ½ Σ‖W e‖² at a trial configuration (it fills the builder there, so read the rows
-    first); ``solver.bounds()`` is the limits' box at the step's configuration.
+    ``solver.cost_at(q)`` evaluates ½ Σ‖W e‖² at a trial configuration (it fills the builder there,
+    so read the rows first); ``solver.bounds()`` is the limits' box at the step's configuration.
+    The method's parameters are its attributes; :meth:`configure` sets them from a solve's options.
     """
 
     name: str = ""
+
+    def configure(self, options: IKOptions) -> None:
+        """Take this method's parameters from ``options`` (by default it has none)."""
 
     def step(self, solver: IKSolver, builder: QPBuilder) -> np.ndarray:
         raise NotImplementedError

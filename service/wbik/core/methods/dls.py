@@ -10,11 +10,12 @@ from .base import Method, clip_step, pinv, stacked
 
 if TYPE_CHECKING:
     from ..builder import QPBuilder
+    from ..problem import IKOptions
     from ..solver import IKSolver
 
 
 class DLSMethod(Method):
-    """Δq = Jᵀ(JJᵀ + λ²I)⁻¹ e = (JᵀJ + λ²I)⁻¹Jᵀ e, λ = ``options.dls_lambda``.
+    """Δq = Jᵀ(JJᵀ + λ²I)⁻¹ e = (JᵀJ + λ²I)⁻¹Jᵀ e, λ = ``dls_lambda``.
 
     The minimiser of ½‖J Δq − e‖² + ½λ²‖Δq‖², i.e. the QP with Λ = λ²I and no active bound. Near a
     singularity the step along a direction of singular value σ is σ/(σ² + λ²)·e instead of e/σ, so
@@ -23,9 +24,15 @@ class DLSMethod(Method):
 
     name = "dls"
 
+    def __init__(self, dls_lambda: float = 1e-2):
+        self.dls_lambda = float(dls_lambda)
+
+    def configure(self, options: IKOptions) -> None:
+        self.dls_lambda = float(options.dls_lambda)
+
     def step(self, solver: IKSolver, builder: QPBuilder) -> np.ndarray:
         J, e = stacked(builder)
-        lam2 = float(solver.options.dls_lambda) ** 2
+        lam2 = self.dls_lambda ** 2
         m, n = J.shape
         if lam2 == 0.0:
             dq = pinv(J) @ e

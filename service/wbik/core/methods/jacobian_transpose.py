@@ -1,4 +1,4 @@
-"""``jacobian_transpose``: gradient descent on ½‖W e‖² (seed 000, equation 7)."""
+"""``jacobian_transpose``: gradient descent on ½‖W e‖² (Buss 2004, §4: the Jacobian transpose method)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""``nullspace``: pseudoinverse step plus null-space motion toward better manipulability (seed 001)."""
+"""``nullspace``: pseudoinverse step plus null-space motion toward better manipulability (Liégeois 1977;
+Yoshikawa 1985 for the manipulability measure)."""
 
 from __future__ import annotations
 
@@ -39,7 +40,7 @@ def manipulability_gradient(robot: Robot, q: np.ndarray, step: float = FD_STEP) 
 
 
 class NullspaceMethod(Method):
-    """Δq = J⁺e + (I − J⁺J) q̇₀ with q̇₀ = k·∇w (k = ``options.nullspace_gain``).
+    """Δq = J⁺e + (I − J⁺J) q̇₀ with q̇₀ = k·∇w (k = ``nullspace_gain``).
 
     J, e stack the tracked tasks (weighted); untracked regularisation tasks (posture) are replaced
     by the secondary objective. The projector I − J⁺J keeps the primary step exact: J Δq = J J⁺ e.
@@ -48,13 +49,19 @@ class NullspaceMethod(Method):
 
     name = "nullspace"
 
-    def secondary(self, robot: Robot, q: np.ndarray, options: IKOptions) -> np.ndarray:
-        return float(options.nullspace_gain) * manipulability_gradient(robot, q)
+    def __init__(self, nullspace_gain: float = 1.0):
+        self.nullspace_gain = float(nullspace_gain)
+
+    def configure(self, options: IKOptions) -> None:
+        self.nullspace_gain = float(options.nullspace_gain)
+
+    def secondary(self, robot: Robot, q: np.ndarray) -> np.ndarray:
+        return self.nullspace_gain * manipulability_gradient(robot, q)
 
     def step(self, solver: IKSolver, builder: QPBuilder) -> np.ndarray:
         J, e = stacked(builder, only_tracked=True)
         Jp = pinv(J)
-        qd0 = self.secondary(solver.robot, solver.config.q, solver.options)
+        qd0 = self.secondary(solver.robot, solver.config.q)
         dq = Jp @ e + qd0 - Jp @ (J @ qd0)
         lb, ub = solver.bounds()
         return clip_step(dq, lb, ub)

@@ -1,4 +1,5 @@
-"""``pinv``: the pseudoinverse step (seed 000, equation 16)."""
+"""``pinv``: the pseudoinverse step (Buss, *Introduction to Inverse Kinematics with Jacobian Transpose,
+Pseudoinverse and Damped Least Squares methods*, 2004, §5)."""
 
 from __future__ import annotations
 

@@ -32,7 +32,7 @@ _STRIP = re.compile(r"<visual\b.*?</visual>|<collision\b.*?</collision>", re.S)
 
 
 def _wrapper(robot: Robot) -> tuple[Any, np.ndarray, np.ndarray]:
-    """(placo.RobotWrapper, q index map, v index map) for ``robot``; the solver keeps it (method_data)."""
+    """(placo.RobotWrapper, q index map, v index map) for ``robot``."""
     import placo  # imported lazily: only this method needs it
 
     if robot.urdf_xml is not None:
@@ -59,18 +59,22 @@ def _weight(task: Task) -> float:
 
 
 class PlacoMethod(Method):
-    """Δq from ``placo.KinematicsSolver.solve`` at the same configuration, tasks and joint limits."""
+    """Δq from ``placo.KinematicsSolver.solve`` at the same configuration, tasks and joint limits.
+    The method object keeps placo's robot wrapper, loaded at its first step, for its robot."""
 
     name = "placo"
+
+    def __init__(self) -> None:
+        self._loaded: tuple[Robot, Any, np.ndarray, np.ndarray] | None = None  # robot, wrapper, q and v maps
 
     def step(self, solver: IKSolver, builder: QPBuilder) -> np.ndarray:
         import placo
 
         config, tasks, limits = solver.config, solver.tasks, solver.limits
         robot = config.robot
-        if "placo" not in solver.method_data:
-            solver.method_data["placo"] = _wrapper(robot)
-        wrapper, iq, iv = solver.method_data["placo"]
+        if self._loaded is None or self._loaded[0] is not robot:
+            self._loaded = (robot, *_wrapper(robot))
+        _, wrapper, iq, iv = self._loaded
         q = wrapper.state.q.copy()
         if robot.floating:
             q[:7] = config.q[:7]

@@ -1,4 +1,5 @@
-"""``weighted_pinv``: the pseudoinverse in a metric M on Δq (seed 001)."""
+"""``weighted_pinv``: the pseudoinverse in a metric M on Δq (Siciliano et al., *Robotics: Modelling,
+Planning and Control*, §3.5.1)."""
 
 from __future__ import annotations
 
@@ -15,13 +16,12 @@ if TYPE_CHECKING:
     from ..solver import IKSolver
 
 
-def metric_diagonal(robot: Robot, options: IKOptions) -> np.ndarray:
-    """The diagonal of M: ``options.metric`` (nv entries) if set, else from joint velocity limits.
+def metric_diagonal(robot: Robot, metric: tuple[float, ...] | None = None) -> np.ndarray:
+    """The diagonal of M: ``metric`` (nv entries) if given, else from joint velocity limits.
 
     The default makes a joint's share of the motion proportional to its speed: M_jj = (v̄ / v_max,j)²
     with v̄ the median joint velocity limit, and 1 on the floating base's six coordinates.
     """
-    metric = options.metric
     if metric is not None:
         m = np.asarray(metric, dtype=float)
         if m.shape != (robot.nv,) or not np.all(np.isfinite(m)) or np.any(m <= 0):
@@ -45,8 +45,14 @@ class WeightedPinvMethod(Method):
 
     name = "weighted_pinv"
 
+    def __init__(self, metric: tuple[float, ...] | None = None):
+        self.metric = metric  # nv diagonal entries of M; None: from the joint velocity limits
+
+    def configure(self, options: IKOptions) -> None:
+        self.metric = options.metric
+
     def step(self, solver: IKSolver, builder: QPBuilder) -> np.ndarray:
         J, e = stacked(builder)
-        L = 1.0 / np.sqrt(metric_diagonal(solver.robot, solver.options))
+        L = 1.0 / np.sqrt(metric_diagonal(solver.robot, self.metric))
         lb, ub = solver.bounds()
         return clip_step(L * (pinv(J * L[None, :]) @ e), lb, ub)

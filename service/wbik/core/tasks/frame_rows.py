@@ -82,7 +82,7 @@ class FrameRows(RowFiller["FrameTask"]):
 
     def residuals(self, e: np.ndarray) -> np.ndarray:
         E = e.reshape(len(self.fids), 6)
-        if any(t.gain != 1.0 or t.feedforward is not None for t in self.tasks):
+        if any(t.shaped for t in self.tasks):
             E = np.array([unshaped(t, E[i]) for i, t in enumerate(self.tasks)])
         norms: np.ndarray = np.sqrt(np.add.reduce(E * E, axis=1))
         return norms

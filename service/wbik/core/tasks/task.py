@@ -34,6 +34,7 @@ the arrays they return.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from typing import Any, Generic, TypeVar
 
@@ -115,9 +116,9 @@ class RowFiller(Generic[TaskT]):
 
 def unshaped(task: Task, e: np.ndarray) -> np.ndarray:
     """The plain error (e* − feedforward)/gain from a task's shaped rows ``e`` (``e`` itself when unshaped)."""
-    gain, ff = task.gain, task.feedforward
-    if gain == 1.0 and ff is None:
+    if not task.shaped:
         return e
+    gain, ff = task.gain, task.feedforward
     plain = e.copy()
     if ff is not None:
         plain[:len(ff)] -= ff
@@ -169,8 +170,13 @@ class Task:
 
     @weight.setter
     def weight(self, value: float | ArrayLike) -> None:
+        if isinstance(value, (float, int)) and self.dim is not None:  # one weight for every row
+            if not 0.0 <= value < math.inf:
+                raise ValueError(f"task weight must be finite and non-negative, got {value!r}")
+            self._weight.fill(value)
+            return
         w = np.asarray(value, dtype=float)
-        if np.any(~np.isfinite(w)) or np.any(w < 0):
+        if w.size and not (float(np.min(w)) >= 0.0 and math.isfinite(float(np.max(w)))):  # NaN fails the first
             raise ValueError(f"task weight must be finite and non-negative, got {value!r}")
         if self.dim is None:  # rows not known yet: kept as given, spread over the rows at each fill
             self._weight = w.copy()
@@ -210,6 +216,11 @@ class Task:
             self._feedforward = np.zeros(v.shape[0])
         self._feedforward[:v.shape[0]] = v
         self._feedforward_rows[0] = v.shape[0]
+
+    @property
+    def shaped(self) -> bool:
+        """Whether the task asks for other than its plain error (a gain other than 1, or a feedforward)."""
+        return bool(self._gain[0] != 1.0 or self._feedforward_rows[0] != 0.0)
 
     def shaping_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The arrays behind ``gain`` (1 entry), ``feedforward`` (``dim``) and its row count (1 entry,
