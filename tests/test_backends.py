@@ -88,3 +88,17 @@ def test_backends_cap_their_iterations_truthfully():
     assert make_backend("proxqp").max_iterations == 200
     assert make_backend("daqp").max_iterations == 1000
     assert make_backend("osqp").max_iterations == 20000
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_a_backend_prints_nothing(backend, capfd):
+    """A service's stdout is its own: no backend writes to it, neither when no constraint is active
+    (osqp's polishing prints "Polishing not needed" there, whatever ``verbose``: it is off) nor when
+    one is."""
+    for bound in (None, 1e-3):
+        qp, _ = ik_like_qp(7, 18, 24, 1e-6, bound, 0)
+        solver = make_backend(backend)
+        for _ in range(3):
+            solver.solve(qp)
+    out, err = capfd.readouterr()
+    assert out == "" and err == ""

@@ -5,9 +5,11 @@ sparsity patterns — P's upper triangle and C = [I; G; A] — and every later Q
 updates the values (``update(Px, Ax, q, l, u)``; Ax not at all when C is the identity alone) and
 warm-starts from the last solution, instead of a new sparse set-up per call. Settings: eps_abs =
 1e-9 × s with s the problem's scale 1 + ‖c‖∞ rounded down to a power of two (so that it changes, and
-costs an ``update_settings``, only when the scale does by a factor of two), eps_rel = 1e-9,
-polishing on, at most 20,000 iterations; then :func:`~wbik.core.backends.refine.finish` makes the
-answer exact.
+costs an ``update_settings``, only when the scale does by a factor of two), eps_rel = 1e-9, at
+most 20,000 iterations; then :func:`~wbik.core.backends.refine.finish` makes the answer exact on
+its active set. OSQP's own polishing is off: it would do what the refinement does, and osqp 1.1
+prints "Polishing not needed" to stdout, whatever ``verbose``, each time it finds no active
+constraint (osqp/osqp#785).
 """
 
 from __future__ import annotations
@@ -57,7 +59,7 @@ class OsqpBackend(Backend):
         eps = 1e-9 * 2.0 ** math.floor(math.log2(qp.scale()))
         try:
             if self._solver is None or self._shape != (n, n_in, n_eq):
-                import scipy.sparse as sp  # here, as osqp: scipy's sparse matrices take 0.4 s to import
+                import scipy.sparse as sp  # here, as osqp: scipy's sparse matrices are slow to import
 
                 # fixed patterns: every upper-triangular entry of P and every entry of C is stored
                 rows_P, cols_P = np.triu_indices(n)
@@ -71,7 +73,7 @@ class OsqpBackend(Backend):
                 self._csc_order_C = _csc_order(rows_C, cols_C)
                 solver = osqp.OSQP()
                 solver.setup(P_csc, qp.c, C_csc, lower, upper, eps_abs=eps,
-                             eps_rel=1e-9, polishing=True, max_iter=self.max_iterations,
+                             eps_rel=1e-9, polishing=False, max_iter=self.max_iterations,
                              verbose=False, warm_starting=True)
                 self._solver, self._shape, self._eps = solver, (n, n_in, n_eq), eps
             else:

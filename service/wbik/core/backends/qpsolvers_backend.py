@@ -1,7 +1,8 @@
 """Any other backend through qpsolvers (osqp, ...), its answer refined exactly on its active set.
 
 Settings per backend are tightened from the defaults and relative to the problem's scale where
-the backend allows; ``osqp`` (ADMM) runs with polishing, at most 20,000 iterations. A backend
+the backend allows; ``osqp`` (ADMM) runs without its polishing (the refinement does it, and osqp
+prints to stdout when it polishes nothing), at most 20,000 iterations. A backend
 whose answer is not feasible after refinement raises :class:`~wbik.core.qp.QPError`.
 """
 
@@ -24,7 +25,7 @@ _CAPS = {"osqp": 20000}
 
 def _settings(name: str, scale: float) -> dict[str, Any]:
     if name == "osqp":
-        return {"eps_abs": 1e-9 * scale, "eps_rel": 1e-9, "polishing": True,
+        return {"eps_abs": 1e-9 * scale, "eps_rel": 1e-9, "polishing": False,
                 "max_iter": _CAPS["osqp"], "raise_error": False}
     return {}
 
