@@ -1,12 +1,13 @@
 """The compiled kernel of the IK step against the numpy path it replaces, on every robot.
 
 The kernel (wbik/core/kernel/step.c) fills the frame and posture rows with their shaping and
-weights, forms M = (w·Je)ᵀ(w·Je), computes the joint-limit box and solves the unconstrained step;
-``refine_box`` refines an iterative backend's answer on a box-only QP. Each is compared here with
-the numpy form that a builder made with ``native=False`` (and refine's ``native=False``) runs: the
-rows and the box to the bit, M and the step to rounding. These tests are of the kernel itself: they
-skip where it is switched off (``WBIK_KERNEL=0``, the suite's second pass), and the first one fails
-where it should be built and is not.
+weights, forms the Gram matrix of the weighted rows (P and −c), computes the joint-limit box and
+solves the unconstrained step; ``refine_box`` refines an iterative backend's answer on a box-only
+QP. Each is compared here with the numpy form that a builder made with ``native=False`` (and
+refine's ``native=False``) runs: the rows and the box to the bit, the Gram matrix and the step to
+rounding. These tests are of the kernel itself: they skip where it is switched off
+(``WBIK_KERNEL=0``, the suite's second pass), and the first one fails where it should be built and
+is not.
 """
 
 from __future__ import annotations

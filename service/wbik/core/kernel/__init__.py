@@ -1,10 +1,10 @@
 """The compiled kernel of an IK step, optional, and the check that it is there.
 
 :class:`StepKernel` wraps the C kernel of ``step.c`` around one :class:`~wbik.core.builder.QPBuilder`'s
-buffers: the rows of the frame and posture tasks with their shaping and weights, the cost matrix
-M = (w·Je)ᵀ(w·Je) and the Cholesky solve of the unconstrained step, each one call from Python. It
-computes what the numpy path computes (the rows to the bit; M and the step to rounding, M being
-summed in another order), so a builder uses it when it is there and takes the numpy path when it is
+buffers: the rows of the frame and posture tasks with their shaping and weights, the Gram matrix of
+the weighted rows (P and −c) and the Cholesky solve of the unconstrained step, each one call from
+Python. It computes what the numpy path computes (the rows to the bit; P and the step to rounding,
+the products being summed in another order), so a builder uses it when it is there and takes the numpy path when it is
 not. ``AVAILABLE`` says which; ``WHY_NOT`` is empty when it is available and says why not otherwise.
 ``WBIK_KERNEL=0`` in the environment, read at import, switches it off (``SWITCHED_OFF``).
 

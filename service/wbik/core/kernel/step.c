@@ -1,5 +1,6 @@
 /* The compiled part of one IK step: the rows of frame and posture tasks with their shaping and
- * weights, the weighted cost matrix M = (w·Je)ᵀ(w·Je) and the Cholesky solve of the unconstrained
+ * weights, the Gram matrix of the weighted rows (its leading block is the QP's P, its last column −c)
+ * and the Cholesky solve of the unconstrained
  * minimiser, in one call each.
  *
  * It does what the numpy path of wbik.core.builder does, on the same buffers (every array is handed
@@ -14,7 +15,8 @@
  *   both, then:      e ← gain·e, e[0:n] += feedforward[0:n] (n the task's feedforward rows, 0 for
  *                    none), and the rows' weights w = weight·on (on: 1, or 0 for a task switched
  *                    off; rows past the task's weights weigh 0);
- *   product:         WJe = Je ∘ w (row by row), M = WJeᵀ WJe summed row by row over the non-zero
+ *   product:         weighted = w ∘ stacked (row by row; stacked = [J | e*], the builder's rows),
+ *                    gram = weightedᵀ weighted, summed row by row over the non-zero
  *                    entries of each weighted row (the rows of a frame task touch a leg's columns
  *                    and the base's, the damping rows one column);
  *   box segment:     a joint position limit's box on the step, lb_v = max(lb_v, min(q_min − q_j, 0)),
@@ -22,7 +24,7 @@
  *                    [q_min, q_max] (|q_j + Δq_j − mid| − half ≤ 0);
  *   speed segment:   a joint velocity limit's box, lb_v = max(lb_v, −s_j), ub_v = min(ub_v, s_j) with
  *                    s_j = v_max·dt, and whether |Δq_j| ≤ s_j;
- *   solve:           x = P⁻¹ (−c) by LAPACK's dposv, P and −c being M's leading nv × nv block and its
+ *   solve:           x = P⁻¹ (−c) by LAPACK's dposv, P and −c being gram's leading nv × nv block and its
  *                    last column, then the box and speed segments' check of x.
  *
  * A function besides: refine_box, the exact refinement of an iterative backend's answer to a QP whose
@@ -95,8 +97,8 @@ typedef struct {
     SpeedSeg *speeds;
     int nspeeds;
     double *lb, *ub;      /* the builder's box (nv each) */
-    double *Je, *w, *WJe, *M, *x;
-    int m, n;             /* Je, WJe: m × n (C order, n = nv + 1); M: n × n */
+    double *stacked, *w, *weighted, *gram, *x;
+    int m, n;             /* stacked, weighted: m × n (C order, n = nv + 1); gram: n × n */
     double *A;            /* dposv's scratch: nv × nv */
     int *nz;              /* the non-zero columns of one weighted row */
     int ready;            /* set by a successful __init__ only */
@@ -309,13 +311,14 @@ static int parse_speed(Kernel *k, PyObject *const *o, Py_ssize_t i) {
     return 0;
 }
 
-/* Kernel(Jw, frames, postures, boxes, speeds, Je, w, WJe, M, x, lb, ub, nq) */
+/* Kernel(Jw, frames, postures, boxes, speeds, stacked, w, weighted, gram, x, lb, ub, nq) */
 static int Kernel_init(Kernel *k, PyObject *args, PyObject *kw) {
-    PyObject *Jw, *frames, *postures, *boxes, *speeds, *Je, *w, *WJe, *M, *x, *lb, *ub;
+    PyObject *Jw, *frames, *postures, *boxes, *speeds, *stacked, *w, *weighted, *gram, *x, *lb, *ub;
     int nq;
     (void)kw;
     kernel_free(k);
-    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOOi", &Jw, &frames, &postures, &boxes, &speeds, &Je, &w, &WJe, &M, &x, &lb,
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOOi", &Jw, &frames, &postures, &boxes, &speeds, &stacked, &w, &weighted, &gram, &x,
+                          &lb,
                           &ub, &nq))
         return -1;
     View vj, vje;
@@ -327,16 +330,17 @@ static int Kernel_init(Kernel *k, PyObject *args, PyObject *kw) {
     k->Jw = vj.p;
     int nv = k->nv = (int)vj.n1;
     k->nq = nq;
-    if (take(k, Je, 2, 1, &vje, "Je") < 0) return -1;
+    if (take(k, stacked, 2, 1, &vje, "stacked") < 0) return -1;
     k->m = (int)vje.n0;
     k->n = (int)vje.n1;
     if (k->n != nv + 1) {
-        PyErr_SetString(PyExc_ValueError, "kernel: Je must have nv + 1 columns");
+        PyErr_SetString(PyExc_ValueError, "kernel: stacked must have nv + 1 columns");
         return -1;
     }
-    if (take_contiguous(k, Je, 2, k->m, k->n, &k->Je, "Je") < 0 || take_contiguous(k, w, 1, k->m, 1, &k->w, "w") < 0 ||
-        take_contiguous(k, WJe, 2, k->m, k->n, &k->WJe, "WJe") < 0 ||
-        take_contiguous(k, M, 2, k->n, k->n, &k->M, "M") < 0 || take_contiguous(k, x, 1, nv, 1, &k->x, "x") < 0 ||
+    if (take_contiguous(k, stacked, 2, k->m, k->n, &k->stacked, "stacked") < 0 ||
+        take_contiguous(k, w, 1, k->m, 1, &k->w, "w") < 0 ||
+        take_contiguous(k, weighted, 2, k->m, k->n, &k->weighted, "weighted") < 0 ||
+        take_contiguous(k, gram, 2, k->n, k->n, &k->gram, "gram") < 0 || take_contiguous(k, x, 1, nv, 1, &k->x, "x") < 0 ||
         take_contiguous(k, lb, 1, nv, 1, &k->lb, "lb") < 0 || take_contiguous(k, ub, 1, nv, 1, &k->ub, "ub") < 0)
         return -1;
     k->A = PyMem_Malloc((size_t)nv * nv * sizeof(double));
@@ -464,17 +468,17 @@ static int rows(Kernel *k, const double *qp, Py_ssize_t qs) {
 
 static void product(Kernel *k) {
     const int m = k->m, n = k->n;
-    double *M = k->M;
+    double *M = k->gram;
     int *nz = k->nz;
     memset(M, 0, (size_t)n * n * sizeof(double));
     for (int r = 0; r < m; r++) {
         const double wr = k->w[r];
-        const double *je = k->Je + (size_t)r * n;
-        double *a = k->WJe + (size_t)r * n;
+        const double *je = k->stacked + (size_t)r * n;
+        double *a = k->weighted + (size_t)r * n;
         int cnt = 0;
         for (int j = 0; j < n; j++) {
             a[j] = je[j] * wr;
-            if (a[j] != 0.0) nz[cnt++] = j;   /* a NaN is kept: it must reach M */
+            if (a[j] != 0.0) nz[cnt++] = j;   /* a NaN is kept: it must reach gram */
         }
         for (int u = 0; u < cnt; u++) {
             const int i = nz[u];
@@ -487,7 +491,7 @@ static void product(Kernel *k) {
         for (int j = i + 1; j < n; j++) M[(size_t)j * n + i] = M[(size_t)i * n + j];
 }
 
-/* fill(q): every segment's rows, shaping and weights, then WJe and M. */
+/* fill(q): every segment's rows, shaping and weights, then weighted and gram. */
 static PyObject *Kernel_fill(Kernel *k, PyObject *q) {
     if (!ready(k)) return NULL;
     Py_buffer b;
@@ -513,8 +517,8 @@ static PyObject *Kernel_solve(Kernel *k, PyObject *q) {
     int nv = k->nv, n = k->n, one = 1, info = 0;
     char uplo = 'U';
     for (int i = 0; i < nv; i++) {
-        memcpy(k->A + (size_t)i * nv, k->M + (size_t)i * n, (size_t)nv * sizeof(double));
-        k->x[i] = k->M[(size_t)i * n + nv];
+        memcpy(k->A + (size_t)i * nv, k->gram + (size_t)i * n, (size_t)nv * sizeof(double));
+        k->x[i] = k->gram[(size_t)i * n + nv];
     }
     g_dposv(&uplo, &nv, &one, k->A, &nv, k->x, &nv, &info);
     for (int g = 0; info == 0 && g < k->nboxes; g++) {
@@ -686,7 +690,7 @@ static PyMethodDef module_methods[] = {
 };
 
 static PyMethodDef Kernel_methods[] = {
-    {"fill", (PyCFunction)Kernel_fill, METH_O, "fill(q): the segments' rows, shaping and weights at q, then WJe and M."},
+    {"fill", (PyCFunction)Kernel_fill, METH_O, "fill(q): the segments' rows, shaping and weights at q, then weighted and gram."},
     {"bounds", (PyCFunction)Kernel_bounds, METH_O, "bounds(q): lb, ub from the box and speed segments at q."},
     {"solve", (PyCFunction)Kernel_solve, METH_O,
      "solve(q) -> 0 (admitted), -1 (a box or speed segment refuses) or dposv's info."},

@@ -9,7 +9,7 @@ from .frame_orientation import FrameOrientationTask
 from .frame_pose import FramePoseTask
 from .frame_position import FramePositionTask
 from .posture import PostureTask
-from .task import Task
+from .task import TargetTask, Task
 
-__all__ = ["Task", "FramePositionTask", "FrameOrientationTask",
+__all__ = ["Task", "TargetTask", "FramePositionTask", "FrameOrientationTask",
            "FramePoseTask", "BasePoseTask", "PostureTask", "ComTask"]

@@ -7,7 +7,7 @@ import pinocchio as pin
 from numpy.typing import ArrayLike
 
 from ..configuration import Configuration
-from .task import Task
+from .task import TargetTask
 
 
 def com_and_jacobian(config: Configuration) -> tuple[np.ndarray, np.ndarray]:
@@ -22,7 +22,7 @@ def com_and_jacobian(config: Configuration) -> tuple[np.ndarray, np.ndarray]:
     return memo
 
 
-class ComTask(Task):
+class ComTask(TargetTask):
     """e = c_target − c(q) (3,, world), J = ∂c/∂q, the 3 × nv centre-of-mass Jacobian.
 
     c(q) = Σ_b m_b p_b(q) / Σ_b m_b over the bodies; J comes from pinocchio's
@@ -44,16 +44,11 @@ class ComTask(Task):
         super().__init__(weight, hard, gain)
         self.target = target
 
-    @property
-    def target(self) -> np.ndarray:
-        return self._target
-
-    @target.setter
-    def target(self, value: ArrayLike) -> None:
+    def checked_target(self, value: ArrayLike) -> np.ndarray:
         v = np.asarray(value, dtype=float).reshape(-1)
         if v.shape[0] not in (3, self.dim):
             raise ValueError(f"target must have 3 or {self.dim} values, got {v.shape[0]}")
-        self._target[:] = v[self._rows] if v.shape[0] == 3 else v
+        return v[self._rows] if v.shape[0] == 3 else v
 
     def error(self, config: Configuration) -> np.ndarray:
         e: np.ndarray = self._target - com_and_jacobian(config)[0][self._rows]

@@ -7,10 +7,10 @@ import pinocchio as pin
 from numpy.typing import ArrayLike
 
 from ..configuration import Configuration
-from .task import Task
+from .task import TargetTask
 
 
-class FrameOrientationTask(Task):
+class FrameOrientationTask(TargetTask):
     """e = log₃(R_target R(q)ᵀ) (3,, world axes), J = the angular rows of the world-aligned Jacobian.
 
     The rotation that takes the frame to its target, R_target R(q)ᵀ = exp([e]×), is applied on the
@@ -27,14 +27,6 @@ class FrameOrientationTask(Task):
         self._target = np.eye(3)
         super().__init__(weight, hard, gain)
         self.target = target
-
-    @property
-    def target(self) -> np.ndarray:
-        return self._target
-
-    @target.setter
-    def target(self, value: ArrayLike) -> None:
-        self._target[:] = np.asarray(value, dtype=float).reshape(3, 3)
 
     def error(self, config: Configuration) -> np.ndarray:
         e: np.ndarray = pin.log3(self._target @ config.placement(self.frame).rotation.T)

@@ -7,9 +7,10 @@ from numpy.typing import ArrayLike
 
 from ..configuration import Configuration
 from .frame_rows import FrameTask
+from .task import TargetTask
 
 
-class FramePositionTask(FrameTask):
+class FramePositionTask(FrameTask, TargetTask):
     """e = p_target − p(q) (3,), J = the linear rows of the frame's world-aligned Jacobian.
 
     ``target`` is the task's own 3-vector in the world: assigning copies into it, writing into it
@@ -24,14 +25,6 @@ class FramePositionTask(FrameTask):
         self._target = np.zeros(3)
         super().__init__(frame, weight, hard, gain)
         self.target = target
-
-    @property
-    def target(self) -> np.ndarray:
-        return self._target
-
-    @target.setter
-    def target(self, value: ArrayLike) -> None:
-        self._target[:] = np.asarray(value, dtype=float).reshape(3)
 
     @property
     def target_translation(self) -> np.ndarray:

@@ -246,3 +246,22 @@ class Task:
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(name={self.name!r}, weight={self.weight}, hard={self.hard})"
+
+
+class TargetTask(Task):
+    """A task whose target is one array it holds, ``target``: assigning checks the value
+    (:meth:`checked_target`) and copies it in; writing into it moves the target in place."""
+
+    _target: np.ndarray
+
+    @property
+    def target(self) -> np.ndarray:
+        return self._target
+
+    @target.setter
+    def target(self, value: ArrayLike) -> None:
+        self._target[:] = self.checked_target(value)
+
+    def checked_target(self, value: ArrayLike) -> np.ndarray:
+        """``value`` as this task's target (the shape of ``_target``), or ValueError."""
+        return np.asarray(value, dtype=float).reshape(self._target.shape)
