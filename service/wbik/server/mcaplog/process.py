@@ -414,13 +414,7 @@ class LogHub:
                         self._producers += 1
                     continue
                 box: _Inbox = key.data
-                try:
-                    data = os.read(box.fd, 1 << 16)
-                except OSError:
-                    data = b""
-                if data:
-                    box.feed(data, write)
-                else:
+                if not box.read(write):
                     self._sel.unregister(box.fd)
                     os.close(box.fd)
                     self._producers -= 1
@@ -480,6 +474,16 @@ class _Inbox:
 
     def __init__(self, fd: int, owner: bool = False):
         self.fd, self.owner, self.buf = fd, owner, bytearray()
+
+    def read(self, emit: Callable[[bytes], None]) -> bool:
+        """Read what the pipe holds and emit its whole frames; False at its end (or a read error)."""
+        try:
+            data = os.read(self.fd, 1 << 16)
+        except OSError:
+            data = b""
+        if data:
+            self.feed(data, emit)
+        return bool(data)
 
     def feed(self, data: bytes, emit: Callable[[bytes], None]) -> None:
         buf = self.buf
@@ -565,12 +569,7 @@ def main(argv: list[str] | None = None) -> int:
                         control = None
                     continue
                 box: _Inbox = key.data
-                try:
-                    data = os.read(box.fd, 1 << 16)
-                except OSError:
-                    data = b""
-                if data:
-                    box.feed(data, write)
+                if box.read(write):
                     continue
                 if box.buf:  # a frame cut short by its producer's death: nothing to write
                     torn += 1
