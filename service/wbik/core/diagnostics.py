@@ -64,7 +64,8 @@ _scratch = threading.local()
 
 
 def _compute(robot: Robot, q: np.ndarray) -> pin.Data:
-    """Kinematics at ``q`` in a pinocchio Data reused per thread and robot (creating one costs ~100 µs)."""
+    """Kinematics at ``q`` in a pinocchio Data reused per thread and robot (a new one per call would cost
+    more than the diagnostics)."""
     cache = _scratch.__dict__.setdefault("data", {})
     data = cache.get(id(robot.model))
     if data is None:

@@ -98,7 +98,7 @@ def kkt_residual(qp: QP, x: np.ndarray, active_tol: float = 1e-9) -> float:
     g = qp.P @ x + qp.c
     if cols:
         C = np.hstack(cols)
-        from scipy.optimize import nnls  # here: scipy's optimisers take a third of a second to import
+        from scipy.optimize import nnls  # here: scipy's optimisers are slow to import, and only checks need them
 
         _, dual = nnls(C, -g)                               # min ‖C m + g‖, m ≥ 0
     else:

@@ -382,7 +382,7 @@ def _planar(lengths: tuple[float, ...], name: str) -> Robot:
         raise ValueError(f"link lengths must be positive and finite, got {lengths!r}")
     xml = planar_urdf(lengths, name)
     model = pin.buildModelFromXML(xml)
-    # A bent, non-singular elbow: seed 000's example q = (π/4, π/2) for two links.
+    # A bent, non-singular elbow: q = (π/4, π/2) for two links.
     # Three or more links: every further joint at π/3.
     elbow = math.pi / 2 if len(lengths) == 2 else math.pi / 3
     q_stand = np.array([math.pi / 4] + [elbow] * (len(lengths) - 1))
@@ -391,7 +391,7 @@ def _planar(lengths: tuple[float, ...], name: str) -> Robot:
 
 
 def planar2(l1: float = 1.0, l2: float = 1.0) -> Robot:
-    """Fixed-base planar 2-link arm (seed 000): tip at (l1 cos q1 + l2 cos(q1+q2), l1 sin q1 + l2 sin(q1+q2), 0)."""
+    """Fixed-base planar 2-link arm: tip at (l1 cos q1 + l2 cos(q1+q2), l1 sin q1 + l2 sin(q1+q2), 0)."""
     return _planar((float(l1), float(l2)), "planar2")
 
 

@@ -28,7 +28,7 @@ def available_backends() -> list[str]:
 @functools.cache
 def _installed() -> tuple[str, ...]:
     """qpsolvers is imported here, on first use, not with the core: it imports scipy's optimisers and
-    sparse matrices and probes every solver it knows, half a second that a tool reading a log or a
+    sparse matrices and probes every solver it knows, a start-up cost that a tool reading a log or a
     worker that never leaves daqp should not pay."""
     import qpsolvers
 

@@ -207,6 +207,6 @@ class Feedforward:
         R = pin.Quaternion(q[3:7]).toRotationMatrix()
         Fb = R.T.dot(F)
         cb = R.T.dot(com - q[0:3])
-        # cb × Fb (np.cross costs ~10 µs)
+        # cb × Fb, written out (np.cross has a large overhead on 3-vectors)
         cross = (cb[1] * Fb[2] - cb[2] * Fb[1], cb[2] * Fb[0] - cb[0] * Fb[2], cb[0] * Fb[1] - cb[1] * Fb[0])
         return np.concatenate([Fb, R.T.dot(T) + np.array(cross)])

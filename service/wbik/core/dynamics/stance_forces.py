@@ -43,7 +43,7 @@ from .friction_cone import pyramid_rows
 # per number of stance feet: lb, ub, G, h, [G; −I; I], [h; −lb; ub], a 6 × 3k scratch
 _Buffers = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
-DEFAULT_BACKEND = "daqp"  # dual active set: exact on its active constraints, ~10 µs for 12 variables
+DEFAULT_BACKEND = "daqp"  # dual active set: exact on its active constraints
 
 
 @dataclass

@@ -39,12 +39,6 @@ def unit_quat(quat_xyzw: np.ndarray) -> np.ndarray:
     return unit
 
 
-def quat_to_matrix(quat_xyzw: np.ndarray) -> np.ndarray:
-    """R = world ← base of a quaternion (x y z w); normalised first."""
-    R: np.ndarray = pin.Quaternion(unit_quat(quat_xyzw)).toRotationMatrix()
-    return R
-
-
 def matrix_to_quat(R: np.ndarray) -> np.ndarray:
     """Quaternion (x y z w) of a rotation matrix, with w ≥ 0."""
     q: np.ndarray = pin.Quaternion(R).coeffs().copy()

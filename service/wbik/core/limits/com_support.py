@@ -32,7 +32,7 @@ class ComSupportPolygonLimit(Limit):
             raise ValueError("stance points must be finite")
         if not (np.isfinite(margin) and margin >= 0):
             raise ValueError(f"margin must be finite and non-negative, got {margin!r}")
-        from scipy.spatial import ConvexHull, QhullError  # on first use: scipy.spatial takes 0.25 s to import
+        from scipy.spatial import ConvexHull, QhullError  # on first use: slow to import, seldom needed
 
         try:
             hull = ConvexHull(pts[:, :2])
