@@ -23,9 +23,11 @@ TS_DEPS := tests/ts/node_modules/.package-lock.json
 $(TS_DEPS): tests/ts/package.json tests/ts/package-lock.json
 	cd tests/ts && npm ci --no-audit --no-fund
 
-# Lint and type checks first (seconds), then the suite; either failing fails `make test`.
+# Lint and type checks first (seconds), then the suite, then the IK core's tests again without the
+# compiled kernel (its numpy path, run as the core: tests/conftest.py marks them); any failing fails it.
 test: lint $(TS_DEPS)
 	$(PY) -m pytest -q
+	WBIK_KERNEL=0 $(PY) -m pytest -q -m core
 
 # ruff on service/, clients/ and tests/; mypy, strict, on the IK core (service/wbik/core/). Config: pyproject.toml.
 lint: $(STAMP)

@@ -1,4 +1,5 @@
-"""Shared fixtures: a real Zenoh router in-process on a free loopback port, a service, a client.
+"""Shared fixtures: a real Zenoh router in-process on a free loopback port, a service, a client;
+and the ``core`` mark on the IK core's tests.
 
 Everything binds to 127.0.0.1; multicast scouting is off, so tests never touch another host.
 """
@@ -14,6 +15,22 @@ from wbik.server.app import AppOptions, ServiceApp
 from wbik.server.zenoh_config import ZenohOptions
 
 from wbik_client import WbikClient
+
+# The IK core's tests (service/wbik/core, no Zenoh): `make test` runs them a second time with the
+# compiled kernel switched off (WBIK_KERNEL=0 pytest -m core), so the numpy path is run as the core
+# too, not only compared with the kernel. A test of the kernel itself skips in that pass.
+CORE_TESTS = frozenset({
+    "test_backends", "test_builder", "test_closed_loop", "test_convergence", "test_diagnostics", "test_estimation",
+    "test_feedforward", "test_in_place", "test_kalman", "test_kernel", "test_kinematics", "test_limits",
+    "test_methods", "test_oneshot", "test_readme_library", "test_robots", "test_solve", "test_special_cases",
+    "test_tasks", "test_walking_quality", "test_walking_units",
+})
+
+
+def pytest_collection_modifyitems(items):
+    for item in items:
+        if item.module is not None and item.module.__name__.rpartition(".")[2] in CORE_TESTS:
+            item.add_marker(pytest.mark.core)
 
 
 def free_port() -> int:

@@ -128,3 +128,14 @@ def test_random_q_within_margin():
         qj = r.joints_of(r.random_q(rng, margin=0.1))
         span = r.q_max - r.q_min
         assert np.all(qj >= r.q_min + 0.1 * span - 1e-12) and np.all(qj <= r.q_max - 0.1 * span + 1e-12)
+
+
+def test_every_core_test_module_named_for_the_second_pass_exists():
+    """`make test` runs the modules conftest.CORE_TESTS names again without the compiled kernel: a
+    module renamed or removed must not drop out of that pass unseen."""
+    from pathlib import Path
+
+    from conftest import CORE_TESTS
+
+    here = Path(__file__).parent
+    assert {p.stem for p in here.glob("test_*.py")} >= CORE_TESTS
