@@ -460,7 +460,7 @@ def cmd_serve(args) -> int:
           + (f"; solve worker on {solve_where}" if solve_where else ""), flush=True)
     if not kernel.AVAILABLE:
         print(f"wbik: warning: {kernel.WHY_NOT}; the IK step takes its numpy path (the same answers to rounding, "
-              "about twice as slow)", flush=True)
+              "2–4× slower)", flush=True)
     if stream_off:
         print(stream_off, flush=True)
     if opts.stream is not None:
