@@ -50,7 +50,7 @@ class IKOptions:
     nullspace_gain: float = 1.0
     # Joint velocity limits |Δq_j| ≤ v_max,j·dt per step when dt > 0 (seconds; 0 = off).
     dt: float = 0.0
-    # Multistart (core/solve.py): up to ``restarts`` restarts from seeded random leg configurations
+    # Multistart (wbik.core.solver): up to ``restarts`` restarts from seeded random leg configurations
     # while not converged, within ``time_budget_s`` of the start (0 = no time limit).
     restarts: int = 0
     time_budget_s: float = 0.1
