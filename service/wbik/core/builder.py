@@ -55,6 +55,13 @@ from .tasks.task import RowFiller
 _Fill = tuple[Callable[[Configuration, np.ndarray, np.ndarray], None], np.ndarray, np.ndarray]  # fill, J, e
 
 
+def checked_damping(value: float) -> float:
+    """λ as a float, finite and non-negative, or ValueError."""
+    if not (np.isfinite(value) and value >= 0):
+        raise ValueError(f"damping must be finite and non-negative, got {value!r}")
+    return float(value)
+
+
 def _groups(tasks: Sequence[Task], robot: Robot, own_fillers: bool = True) -> list[RowFiller[Any]]:
     """Fillers for ``tasks``: one per (filler kind, tracked), tracked groups first, in order of first
     appearance. Without ``own_fillers`` every task fills its own rows (exactly ``dim`` of them: hard
@@ -160,9 +167,7 @@ class QPBuilder:
 
     @damping.setter
     def damping(self, value: float) -> None:
-        if not (np.isfinite(value) and value >= 0):
-            raise ValueError(f"damping must be finite and non-negative, got {value!r}")
-        self._damping = float(value)
+        self._damping = checked_damping(value)
         self.w[self.rows_tasks:] = math.sqrt(self._damping)
 
     @property

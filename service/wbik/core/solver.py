@@ -60,7 +60,7 @@ import numpy as np
 import pinocchio as pin
 
 from .backends import DEFAULT_BACKEND, make_backend
-from .builder import QPBuilder
+from .builder import QPBuilder, checked_damping
 from .configuration import Configuration
 from .diagnostics import leg_diagnostics
 from .limits import JointPositionLimit, JointVelocityLimit, Limit
@@ -91,14 +91,12 @@ class IKSolver:
     def __init__(self, robot: Robot, tasks: Sequence[Task] = (), limits: Sequence[Limit] | None = None, *,
                  damping: float = 1e-6, backend: str = DEFAULT_BACKEND, method: str | Method = "qp",
                  shortcut: bool = True):
-        if not (np.isfinite(damping) and damping >= 0):
-            raise ValueError(f"damping must be finite and non-negative, got {damping!r}")
         self.robot = robot
         self.config = Configuration(robot, robot.q_stand)
         self._tasks = list(tasks)
         self._limits: list[Limit] = list(limits) if limits is not None else [JointPositionLimit(robot)]
         self._builder: QPBuilder | None = None
-        self._damping = float(damping)
+        self._damping = checked_damping(damping)
         self.backend = backend
         self._method: Method | None = None
         self.method = method
@@ -142,11 +140,9 @@ class IKSolver:
 
     @damping.setter
     def damping(self, value: float) -> None:
+        self._damping = checked_damping(value)
         if self._builder is not None:
-            self._builder.damping = value  # validates; the damping rows' weights, no new layout
-        elif not (np.isfinite(value) and value >= 0):
-            raise ValueError(f"damping must be finite and non-negative, got {value!r}")
-        self._damping = float(value)
+            self._builder.damping = self._damping  # the damping rows' weights: no new layout
 
     @property
     def tasks(self) -> tuple[Task, ...]:
