@@ -80,7 +80,7 @@ def test_planar3_ill_conditioned_step(backend):
     task = FramePositionTask("tip", config.position("tip") + [1e-3, -5e-4, 0.0])
     J, e = task.jacobian(config), task.error(config)
     exact = np.linalg.solve(J.T @ J + 1e-6 * np.eye(3), J.T @ e)
-    dq = solve_ik(config, [task], [JointPositionLimit(robot)], 1e-6, backend)
+    dq = solve_ik(config, [task], [JointPositionLimit(robot)], damping=1e-6, backend=backend)
     assert np.linalg.norm(dq - exact) <= 1e-8 * np.linalg.norm(exact)
 
 
@@ -88,3 +88,17 @@ def test_backends_cap_their_iterations_truthfully():
     assert make_backend("proxqp").max_iterations == 200
     assert make_backend("daqp").max_iterations == 1000
     assert make_backend("osqp").max_iterations == 20000
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_a_backend_prints_nothing(backend, capfd):
+    """A service's stdout is its own: no backend writes to it, neither when no constraint is active
+    (osqp's polishing prints "Polishing not needed" there, whatever ``verbose``: it is off) nor when
+    one is."""
+    for bound in (None, 1e-3):
+        qp, _ = ik_like_qp(7, 18, 24, 1e-6, bound, 0)
+        solver = make_backend(backend)
+        for _ in range(3):
+            solver.solve(qp)
+    out, err = capfd.readouterr()
+    assert out == "" and err == ""
