@@ -173,3 +173,37 @@ def solve_soon(client, timeout: float = 15.0):
             if time.monotonic() > deadline:
                 raise
             time.sleep(0.1)
+
+
+class CommandSender:
+    """Publishes one BaseCommand (fields as given) on wbik/<ns>/cmd/base every ``period`` seconds from a thread,
+    numbered, until closed; ``set(**fields)`` changes it. A context manager."""
+
+    def __init__(self, session, namespace: str = "go1", period: float = 0.02, **fields):
+        from wbik.v1 import stream_pb2
+
+        self._cls, self.fields, self.period = stream_pb2.BaseCommand, dict(fields), period
+        self._pub = session.declare_publisher(f"wbik/{namespace}/cmd/base")
+        self._stop = threading.Event()
+        self.sent = 0
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def set(self, **fields) -> None:
+        self.fields = dict(fields)
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            self.sent += 1
+            self._pub.put(self._cls(sequence=self.sent, **self.fields).SerializeToString())
+            self._stop.wait(self.period)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5)
+
+    def __enter__(self) -> CommandSender:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

@@ -5,15 +5,13 @@ bit, run after run."""
 from __future__ import annotations
 
 import subprocess
-import threading
-import time
 
 import numpy as np
 import pytest
 import zenoh
 
 from conftest import free_port
-from helpers import Collector
+from helpers import Collector, CommandSender
 from test_faults_process import WBIK, start_serve, stop
 from wbik.server.zenoh_config import ZenohOptions
 from wbik.v1 import stream_pb2
@@ -26,30 +24,17 @@ def _run(tmp_path, name: str, *serve_flags: str) -> dict[str, np.ndarray]:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     serve = start_serve(endpoint, tmp_path / f"logs-{name}", *serve_flags)
     session = zenoh.open(ZenohOptions(mode="client", connect=[endpoint]).to_config())
-    stop_cmds = threading.Event()
-
-    def commands() -> None:
-        pub = session.declare_publisher(keyexprs.cmd_base("go1"))
-        k = 0
-        while not stop_cmds.is_set():
-            k += 1
-            pub.put(stream_pb2.BaseCommand(sequence=k, vx=0.4, gait="trot").SerializeToString())
-            time.sleep(0.02)
-
-    sender = threading.Thread(target=commands, daemon=True)
     try:
         states = Collector(session, keyexprs.state("go1"), stream_pb2.RobotState)
-        sender.start()
-        # the stream says it is there (and holds the command) before anything is simulated
-        assert states.wait(lambda m: m.command_sequence > 0, 30.0) is not None
-        record = tmp_path / f"{name}.npz"
-        sim = subprocess.run([WBIK, "sim", "--connect", endpoint, "--view", "none", "--duration", "1.5",
-                              "--record", str(record), *(["--lockstep"] if "--lockstep" in serve_flags else [])],
-                             capture_output=True, text=True, timeout=120)
-        assert sim.returncode == 0, sim.stdout + sim.stderr
+        with CommandSender(session, vx=0.4, gait="trot"):
+            # the stream says it is there (and holds the command) before anything is simulated
+            assert states.wait(lambda m: m.command_sequence > 0, 30.0) is not None
+            record = tmp_path / f"{name}.npz"
+            sim = subprocess.run([WBIK, "sim", "--connect", endpoint, "--view", "none", "--duration", "1.5",
+                                  "--record", str(record), *(["--lockstep"] if "--lockstep" in serve_flags else [])],
+                                 capture_output=True, text=True, timeout=120)
+            assert sim.returncode == 0, sim.stdout + sim.stderr
     finally:
-        stop_cmds.set()
-        sender.join(timeout=5)
         session.close()
         stop(serve)
     with np.load(record) as z:

@@ -6,15 +6,13 @@ from __future__ import annotations
 import re
 import subprocess
 import sys
-import threading
-import time
 from pathlib import Path
 
 import pytest
 import zenoh
 
 from conftest import free_port
-from helpers import Collector
+from helpers import Collector, CommandSender
 from test_faults_process import WBIK, start_serve, stop
 from wbik.server.zenoh_config import ZenohOptions
 from wbik.v1 import stream_pb2
@@ -39,30 +37,18 @@ def test_the_adapter_closes_the_loop_and_walks(tmp_path):
     assert dump.returncode == 0, dump.stderr
     serve = start_serve(endpoint, tmp_path / "logs")
     session = zenoh.open(ZenohOptions(mode="client", connect=[endpoint]).to_config())
-    done = threading.Event()
-
-    def commands() -> None:
-        pub = session.declare_publisher(keyexprs.cmd_base("go1"))
-        k = 0
-        while not done.is_set():
-            k += 1
-            pub.put(stream_pb2.BaseCommand(sequence=k, vx=0.3, gait="trot").SerializeToString())
-            time.sleep(0.05)
-
     try:
         states = Collector(session, keyexprs.state("go1"), stream_pb2.RobotState)
         robot = subprocess.Popen([sys.executable, str(ADAPTER), str(xml), endpoint, "8"], stdout=subprocess.PIPE,
                                  stderr=subprocess.STDOUT, text=True)
         assert states.wait(lambda m: m.mode == stream_pb2.LOOP_MODE_CLOSED, 30.0) is not None, "never closed"
-        sender = threading.Thread(target=commands, daemon=True)
-        sender.start()
-        out, _ = robot.communicate(timeout=60)
+        with CommandSender(session, period=0.05, vx=0.3, gait="trot"):
+            out, _ = robot.communicate(timeout=60)
         assert robot.returncode == 0, out
         closed = [m for m in states.snapshot() if m.mode == stream_pb2.LOOP_MODE_CLOSED]
         assert len(closed) > 500 and closed[-1].measurement.rejected == 0
         assert max(m.measurement.fused_ticks for m in closed) > 500
     finally:
-        done.set()
         session.close()
         stop(serve)
     x, z = (float(v) for v in re.search(r"x = ([-+\d.]+) m, z = ([-+\d.]+) m", out).groups())

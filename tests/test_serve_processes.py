@@ -30,7 +30,7 @@ import zenoh
 from foxglove_schemas_protobuf.Log_pb2 import Log
 
 from conftest import free_port
-from helpers import Collector, solve_soon, wait_until
+from helpers import Collector, CommandSender, solve_soon, wait_until
 from wbik.server.mcaplog.reading import read_log
 from wbik.server.mcaplog.recovery import is_finished
 from wbik.server.zenoh_config import ZenohOptions
@@ -315,16 +315,12 @@ def test_a_restarted_stream_worker_anchors_its_plan_on_the_robot_where_it_stands
     sim = Simulation.for_robot("go1")
     try:
         states = Collector(session, "wbik/go1/state", stream_pb2.RobotState)
-        pub = session.declare_publisher("wbik/go1/cmd/base")
-        with SimNode(sim, session, "go1", rate=500.0):
+        with SimNode(sim, session, "go1", rate=500.0), CommandSender(session, period=0.05) as cmd:
             assert states.wait(lambda m: m.mode == stream_pb2.LOOP_MODE_CLOSED, 30.0)
-            seq = 0
-            for vx, seconds in ((0.3, 3.5), (0.0, 1.5)):
-                t_end = time.monotonic() + seconds
-                while time.monotonic() < t_end:
-                    seq += 1
-                    pub.put(stream_pb2.BaseCommand(sequence=seq, vx=vx, gait="trot").SerializeToString())
-                    time.sleep(0.05)
+            cmd.set(vx=0.3, gait="trot")
+            time.sleep(3.5)
+            cmd.set(vx=0.0, gait="trot")
+            time.sleep(1.5)
             x_before = sim.truth().base_position[0]
             assert x_before > 0.5
             first = serve.worker("stream")
@@ -336,11 +332,8 @@ def test_a_restarted_stream_worker_anchors_its_plan_on_the_robot_where_it_stands
             truth = sim.truth()
             assert abs(truth.base_position[0] - x_before) < 0.05, "pulled toward the new plan's origin"
             assert truth.base_position[2] > 0.2 and np.abs(truth.rpy[:2]).max() < 0.1
-            t_end = time.monotonic() + 2.5
-            while time.monotonic() < t_end:
-                seq += 1
-                pub.put(stream_pb2.BaseCommand(sequence=seq, vx=0.3, gait="trot").SerializeToString())
-                time.sleep(0.05)
+            cmd.set(vx=0.3, gait="trot")
+            time.sleep(2.5)
             assert sim.truth().base_position[0] - x_before > 0.3, "did not walk on"
     finally:
         session.close()
