@@ -91,6 +91,12 @@ def test_mistakes_in_flags_and_files_are_exit_2_in_one_line(tmp_path):
                                "--log-max-duration must be a time in seconds >= 0 (0: never rotate), got -5.0"),
         "serve-bad-size": (["serve", "--log-max-size=-3M"], "--log-max-size must be a size > 0"),
         "serve-bad-queue": (["serve", "--log-queue", "0", "--no-log"], "--log-queue must be a message count > 0"),
+        # a log that cannot be created: the service never serves without it
+        "serve-log-unwritable": (["serve", "--log", "/proc/wbik-nope.mcap", "--listen", dead],
+                                 "cannot write the log at /proc/wbik-nope.mcap: No such file or directory"),
+        "serve-log-unwritable-in-process": (["serve", "--log", "/proc/wbik-nope.mcap", "--log-in-process",
+                                             "--listen", dead],
+                                            "cannot write the log at /proc/wbik-nope.mcap: No such file or directory"),
         "serve-bad-config": (["serve", "--config", str(tmp_path / "bad.toml")],
                              "'log_dri' is not a flag of `wbik serve` (did you mean 'log-dir'?)"),
         "walk-missing-script": (["walk", str(tmp_path / "walk.json"), "--connect", dead], "No such file"),

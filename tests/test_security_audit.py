@@ -21,7 +21,7 @@ import pytest
 from conftest import free_port
 from helpers import Collector, wait_until
 from test_security_zenoh import PASSWORDS, _open, make_pki
-from wbik.server.security import write_users_file
+from wbik.server.security import audit_line_kept, write_users_file
 from wbik.v1 import stream_pb2
 
 from wbik_client.client import ServiceUnavailable, WbikClient
@@ -83,15 +83,13 @@ def test_serve_records_refusals(tmp_path):
     refused = [ln for ln in text.splitlines() if "unauthorized" in ln and "Username(bob)" in ln]
     assert any("Put (ingress) on wbik/go1/cmd/base" in ln for ln in refused), text[-3000:]
     assert any("Query (ingress) on wbik/go1/solve" in ln for ln in refused), text[-3000:]
-    # Zenoh logs one decision per (session, message kind, key expression), then caches it
     assert not any(
         "unauthorized to Put (ingress) on wbik/go1/cmd/base" in ln and "Username(alice)" in ln
         for ln in text.splitlines()
     )
-    assert any(
-        "is authorized to Put (ingress) on wbik/go1/cmd/base" in ln and "Username(alice)" in ln
-        for ln in text.splitlines()
-    )
+    # refusals only: what was allowed (every message of a walk, 1.6 GB an hour) is not written
+    assert not any("is authorized to" in ln for ln in text.splitlines()), text[-3000:]
+    assert all(audit_line_kept(ln) for ln in text.splitlines()), text[-3000:]
     # the MCAP log of the run holds alice's commands only
     from mcap.reader import make_reader
     from mcap_protobuf.decoder import DecoderFactory

@@ -30,7 +30,7 @@ Everything here is Zenoh's own machinery, configured; wbik adds no crypto of its
   never reaches the controller, a denied query gets no reply (the client's ``get`` times out).
   Zenoh reports each decision in its own log (``zenoh::net::routing::interceptor::access_control``
   at trace level, e.g. "… Username(bob) … is unauthorized to Put (ingress) on wbik/go1/cmd/base"),
-  which ``wbik serve --acl-audit FILE`` writes to a file (see :func:`enable_acl_audit`).
+  whose refusals ``wbik serve --acl-audit FILE`` writes to a file (see :func:`enable_acl_audit`).
 
 The ACL runs in the router on its links to other nodes. The service's own session, when it *is*
 the router (``wbik serve``'s default), is local and unaffected.
@@ -201,27 +201,56 @@ _AUDIT: list[str] = []
 
 
 def enable_acl_audit(path: str | Path, extra_filter: str = "error") -> None:
-    """Send Zenoh's access-control decisions (and errors) to ``path``, from now on, for this process.
+    """Write Zenoh's access-control refusals (and its warnings and errors) to ``path``, from now on,
+    for this process and the processes it starts.
 
     Zenoh's Rust logger writes to the process's standard output (fd 1) and can be initialised once
-    per process. This points fd 1 at ``path``, keeps Python's ``sys.stdout`` on the original
-    stream, and starts the logger with the filter
-    ``<extra_filter>,zenoh::net::routing::interceptor::access_control=trace``. Refusals then appear as
-    lines "… Username(<user>) … is unauthorized to <Message> (<flow>) on <key expression>".
+    per process. Its access-control target logs every decision at trace level, the ones that allow
+    as well as the ones that deny (a walking robot's authorised messages alone made 1.6 GB an
+    hour). So fd 1 becomes a pipe read by a thread of this process that appends to ``path`` only
+    the lines that deny ("… Username(<user>) … is unauthorized to <Message> (<flow>) on <key
+    expression>") and those at WARN or ERROR; Python's ``sys.stdout`` stays on the original stream.
+    The logger's filter is ``<extra_filter>,zenoh::net::routing::interceptor::access_control=trace``.
     """
     if _AUDIT:
         if _AUDIT[0] != str(path):
             raise RuntimeError(f"the ACL audit already goes to {_AUDIT[0]}")
         return
+    import atexit
     import sys
+    import threading
 
+    out = os.fdopen(os.open(path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o600), "a", buffering=1)
     sys.stdout.flush()
     original = os.dup(1)
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o600)
-    os.dup2(fd, 1)
-    os.close(fd)
+    r, w = os.pipe()
+    os.dup2(w, 1)
+    os.close(w)
     sys.stdout = os.fdopen(original, "w", buffering=1)
+    reader = threading.Thread(target=_keep_refusals, args=(r, out), name="wbik-acl-audit", daemon=True)
+    reader.start()
+    atexit.register(_finish_audit, reader)
     os.environ["RUST_LOG"] = f"{extra_filter},{ACL_LOG_TARGET}=trace"
     os.environ.setdefault("NO_COLOR", "1")
     zenoh.init_log_from_env_or(extra_filter)
     _AUDIT.append(str(path))
+
+
+def audit_line_kept(line: str) -> bool:
+    """True for a line of Zenoh's log that the ACL audit keeps: a refusal, a warning, an error."""
+    words = line.split(maxsplit=2)
+    return "is unauthorized to" in line or (len(words) > 1 and words[1] in ("WARN", "ERROR"))
+
+
+def _keep_refusals(fd: int, out) -> None:
+    with os.fdopen(fd, "r", errors="replace") as lines, out:
+        for line in lines:
+            if audit_line_kept(line):
+                out.write(line)
+
+
+def _finish_audit(reader) -> None:
+    """At exit: this process's end of the pipe closed (the workers', which exited first, are), the
+    last lines written."""
+    os.dup2(os.open(os.devnull, os.O_WRONLY), 1)
+    reader.join(5.0)

@@ -186,9 +186,10 @@ class Supervisor:
             self.mcap = LogProcess(path, queue_size=o.log_queue_size, writer=writer, visuals=visuals, nice=o.log_nice)
 
     def _await_log(self) -> None:
+        """Until the log's file is open; OSError when it cannot be: a service that promised to log
+        every request never serves without its log."""
         if self.mcap is not None and not self.mcap.wait_ready():
-            log.error("the log writer process did not start: serving without a log (every message "
-                      "is counted as dropped)")
+            raise getattr(self.mcap, "start_error", None) or OSError("the log writer process did not start")
 
     def _start_workers(self) -> None:
         from . import security

@@ -238,7 +238,8 @@ def security_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--user", help="user name this service presents when it joins a secured router")
     g.add_argument("--password-file", metavar="FILE", help="file holding the password of --user")
     g.add_argument("--acl-audit", metavar="FILE",
-                   help="append Zenoh's access-control decisions (refusals included) to FILE")
+                   help="append Zenoh's access-control refusals (and its warnings and errors) to FILE; what it allows "
+                        "is not written")
     g.add_argument("--workspace", metavar="JSON",
                    help="per-foot workspace boxes; targets outside are refused (OUTSIDE_WORKSPACE)")
 

@@ -244,15 +244,16 @@ class LogProcess(LogSender):
         _widen(self._proc.stdin.fileno())
         self._start_timeout = start_timeout
         self._ready = threading.Event()  # set once the child answered READY (or failed to)
+        self.start_error: OSError | None = None  # why it did not start (the file it cannot create, ...)
         self._control_lock = threading.Lock()
         # The child takes up to a second or two to import. Messages logged meanwhile queue up (the
         # sender waits for its READY); wait_ready() is for callers that must not go on before the
         # file is open (a service does, so a crash right after "serving" still has its log).
         super().__init__(self._proc.stdin.fileno(), first, queue_size=queue_size, gate=self._await_ready)
 
-    def _read_line(self, prefix: str, timeout: float) -> str:
-        """The child's first stdout line that starts with ``prefix`` (other lines are skipped), or
-        "" at end of file or after ``timeout``."""
+    def _read_line(self, prefix: str | tuple[str, ...], timeout: float) -> str:
+        """The child's first stdout line that starts with ``prefix`` (or one of them; other lines are
+        skipped), or "" at end of file or after ``timeout``."""
         out: list[str] = []
 
         def read() -> None:
@@ -268,13 +269,23 @@ class LogProcess(LogSender):
         return out[0] if out else ""
 
     def _await_ready(self) -> bool:
-        ready = self._read_line("READY", self._start_timeout)
+        ready = self._read_line(("READY", "FAILED "), self._start_timeout)
         if not ready.startswith("READY"):
             self._dead = True
-            log.error("the MCAP writer process for %s did not start (%s): messages are dropped and counted",
-                      self.first_path, ready or "no answer")
+            if ready.startswith("FAILED "):
+                why = json.loads(ready[len("FAILED "):])
+                self.start_error = OSError(why["errno"], why["strerror"], why["filename"])
+            else:
+                self.start_error = OSError(f"the log writer process did not start ({self._exit_text()})")
         self._ready.set()
         return not self._dead
+
+    def _exit_text(self) -> str:
+        try:
+            rc = self._proc.wait(1.0)
+        except subprocess.TimeoutExpired:
+            return "no answer"
+        return f"exit code {rc}"
 
     def wait_ready(self, timeout: float | None = None) -> bool:
         """Until the writer process has its file open (messages logged before that wait in the
@@ -332,7 +343,7 @@ class LogProcess(LogSender):
             self.stats.written = got["written"]
             self.stats.rotations = got["rotations"]
             self.stats.dropped += got["dropped"]
-        else:
+        elif self.start_error is None:  # one that never started has no counts to give
             log.warning("MCAP writer process for %s ended without its counts (exit %s)",
                         self.first_path, self._proc.returncode)
         return self.stats
@@ -509,7 +520,13 @@ def main(argv: list[str] | None = None) -> int:
     if config.get("nice"):
         os.nice(config["nice"])
     logging.basicConfig(level=logging.WARNING, format="wbik-log: %(levelname)s %(message)s")
-    mcap = McapLog(config["path"], **config.get("writer", {}))
+    try:
+        mcap = McapLog(config["path"], **config.get("writer", {}))
+    except OSError as exc:  # the file cannot be created: said on one line, the service does not start without it
+        sys.stdout.write("FAILED " + json.dumps({"errno": exc.errno, "strerror": exc.strerror or str(exc),
+                                                 "filename": str(exc.filename or config["path"])}) + "\n")
+        sys.stdout.flush()
+        return 2
     if config.get("visuals"):
         from wbik.core import load_robot
 
