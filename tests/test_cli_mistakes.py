@@ -57,6 +57,7 @@ def test_no_router_reachable_is_exit_3_in_one_line(tmp_path):
         "replay": ["replay", str(log), "--connect", dead],
         "feet": ["feet", "--connect", dead, "--foot", "FL_foot=0.25,0.13,0.08"],
         "info": ["info", "--remote", "--connect", dead],
+        "sim": ["sim", "--connect", dead, "--view", "none"],
     }
     for name, out in run_all(cases).items():
         assert out.returncode == 3, (name, out.stderr)
@@ -102,6 +103,10 @@ def test_mistakes_in_flags_and_files_are_exit_2_in_one_line(tmp_path):
         "walk-missing-script": (["walk", str(tmp_path / "walk.json"), "--connect", dead], "No such file"),
         "plot-missing-log": (["plot", str(tmp_path / "none.mcap")], "no such file"),
         "log-info-not-mcap": (["log", "info", str(tmp_path / "typo.json")], "is not an MCAP file"),
+        "sim-bad-terrain": (["sim", "--terrain", "lava:3", "--connect", dead], "wbik sim: error: unknown terrain"),
+        "sim-unknown-robot": (["sim", "--robot", "dog9000", "--connect", dead], "wbik sim: error: unknown robot"),
+        "sim-bad-push": (["sim", "--push", "1,2", "--connect", dead], "wbik sim: error: "),
+        "sim-fixed-base": (["sim", "--robot", "planar2", "--connect", dead], "wbik sim: error: robot 'planar2' has a"),
     }
     results = run_all({k: v[0] for k, v in cases.items()}, cwd=tmp_path)
     for name, (_, needle) in cases.items():

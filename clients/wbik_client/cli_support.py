@@ -40,6 +40,12 @@ class Exit(enum.IntEnum):
     NOT_INSTALLED = 4
 
 
+def exit_codes_help(meanings: dict[Exit, str]) -> str:
+    """The ``exit codes:`` section of a command's ``--help``: its own words for the codes of the one
+    table above (a command names only the codes it uses)."""
+    return "exit codes:\n" + "\n".join(f"  {int(code)}  {text}" for code, text in sorted(meanings.items()))
+
+
 class CliError(Exception):
     """A mistake or a failure a user can act on: one line, one exit code."""
 

@@ -6,21 +6,32 @@
     wbik sim --terrain slope:0.17 --push 3,0,30,0,0.1 --push 6,0,-30,0,0.1
     wbik sim --lockstep                        # physics advances with each setpoint's tick (deterministic)
 
-Exit codes: 0 stopped (Ctrl-C, SIGTERM, ``--duration`` reached, viewer closed); 1 the simulation
-loop failed (its traceback is logged); 2 it could not start: a bad argument (unknown robot, bad
-terrain or push spec, a missing file) or no router to connect to. Each error is one line on stderr.
+Exit codes (:data:`EXIT_CODES`, from the table every ``wbik`` command shares): 0 stopped (Ctrl-C,
+SIGTERM, ``--duration`` reached, viewer closed); 1 the simulation loop failed (its traceback is
+logged); 2 it could not start: a bad argument (unknown robot, bad terrain or push spec, a missing
+file); 3 no router to connect to. Each error is one line on stderr, ``wbik sim: error: ...``.
 """
 
 from __future__ import annotations
 
+import argparse
 import logging
 import signal
 import sys
 import threading
 
+from wbik_client.cli_support import CliError, Exit, exit_codes_help
+
 log = logging.getLogger("wbik.sim")
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+
+EXIT_CODES = {
+    Exit.OK: "stopped: Ctrl-C, SIGTERM, --duration reached, viewer closed",
+    Exit.NOT_MET: "the simulation loop failed (its traceback is logged)",
+    Exit.USAGE: "it could not start: unknown robot, bad terrain or push spec, missing file",
+    Exit.UNREACHABLE: "no router to connect to",
+}
 
 
 def add_parser(sub) -> None:
@@ -28,10 +39,12 @@ def add_parser(sub) -> None:
         "sim",
         help="simulate the robot in MuJoCo: subscribe joints, publish measured (real time or --lockstep)",
         description="Simulate the robot in MuJoCo. Subscribes wbik/<ns>/joints "
-        "(JointSetpoints), publishes wbik/<ns>/measured (RobotMeasurement). Exit codes: 0 "
-        "stopped, 1 the loop failed, 2 bad argument or no router.",
+        "(JointSetpoints), publishes wbik/<ns>/measured (RobotMeasurement).",
+        epilog=exit_codes_help(EXIT_CODES),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--robot", default="go1", help="robot name (default go1)")
+    p.add_argument("--robot", default="go1",
+                   help="robot name or a path to a .urdf file, as wbik serve (default go1)")
     p.add_argument("--namespace", help="wbik/<namespace>/... (default: the robot name)")
     p.add_argument("--terrain", default="flat",
                    help="flat, flat:Z, slope:GX[,GY], stairs:RISE,RUN[,START], bumps[:AMPLITUDE], "
@@ -194,36 +207,33 @@ def cmd_sim(args) -> int:
     try:
         if not (1.0 <= args.rate <= 5000.0):
             raise _BadArgument(f"--rate must be in [1, 5000] Hz, got {args.rate!r}")
-        ns = keyexprs.check_robot_name(args.namespace or args.robot)
         robot, model, sim = build_simulation(args)
         link = link_options(args)
+        # the namespace wbik serve gives the robot: its name (a URDF's <robot name=...>), unless --namespace
+        ns = keyexprs.check_robot_name(args.namespace or robot.name)
     except (_BadArgument, ValueError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        raise CliError(str(exc), Exit.USAGE) from None
     if args.dump_mjcf:
         try:
             with open(args.dump_mjcf, "w") as f:
                 f.write(model.xml)
         except OSError as exc:
-            print(f"error: cannot write {args.dump_mjcf}: {exc}", file=sys.stderr)
-            return 2
+            raise CliError(f"cannot write {args.dump_mjcf}: {exc.strerror or exc}", Exit.USAGE) from None
         print(f"wbik sim: wrote {args.dump_mjcf}", flush=True)
-        return 0
+        return Exit.OK
     try:
         conf = ZenohOptions(mode="client", connect=args.connect or ([] if args.zenoh_config else [DEFAULT_ENDPOINT]),
                             config_file=args.zenoh_config).to_config()
         session = zenoh.open(conf)
     except Exception as exc:
         where = ", ".join(args.connect) or (args.zenoh_config or DEFAULT_ENDPOINT)
-        print(f"error: no Zenoh router at {where} ({str(exc).split(' at ')[0].strip().rstrip('!')}); start "
-              "one with `wbik serve`", file=sys.stderr)
-        return 3  # as every wbik command that finds no router
+        raise CliError(f"no Zenoh router reachable at {where} ({str(exc).split(' at ')[0].strip().rstrip('!')}); "
+                       "is `wbik serve` running? (--connect ENDPOINT points elsewhere)", Exit.UNREACHABLE) from None
     try:
         viewer = _viewer(args.view, robot, sim)
     except _BadArgument as exc:
         session.close()
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        raise CliError(str(exc), Exit.USAGE) from None
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
@@ -261,4 +271,4 @@ def cmd_sim(args) -> int:
     print(f"wbik sim: stopped at t = {sim.time:.3f} s, base ({p[0]:+.3f}, {p[1]:+.3f}, {p[2]:.3f}) m, roll "
           f"{rpy[0]:+.2f} pitch {rpy[1]:+.2f} yaw {rpy[2]:+.2f} rad; {s.setpoints} setpoints applied, {s.rejected} "
           f"rejected, {s.published} measurements", flush=True)
-    return 1 if node.failed.is_set() else 0
+    return Exit.NOT_MET if node.failed.is_set() else Exit.OK
