@@ -101,3 +101,53 @@ def test_view_host_and_port_flags(router):
                              capture_output=True, text=True, timeout=60, env=USER_ENV)
     assert out.returncode == 2 and out.stderr.count("\n") == 1, out.stderr
     assert f"cannot serve the viewer on 127.0.0.1:{port}" in out.stderr
+    zmq_port = free_port()
+    with socket.socket() as held:  # the drawing socket's port is taken: one line, exit 2
+        held.bind(("127.0.0.1", zmq_port))
+        held.listen()
+        out = subprocess.run([WBIK, "view", "--connect", router, "--sticks", "--port", str(free_port()),
+                              "--zmq-port", str(zmq_port)], capture_output=True, text=True, timeout=60, env=USER_ENV)
+    assert out.returncode == 2 and out.stderr.count("\n") == 1, out.stderr
+    assert f"cannot bind the viewer's drawing socket on 127.0.0.1:{zmq_port}" in out.stderr
+
+
+def _hold(port: int) -> socket.socket | None:
+    s = socket.socket()
+    try:
+        s.bind(("127.0.0.1", port))
+        s.listen()
+        return s
+    except OSError:  # another viewer on this machine holds it already: the same situation
+        s.close()
+        return None
+
+
+@pytest.mark.parametrize("zmq_flag", [False, True])
+def test_the_drawing_socket_is_on_loopback_and_meshcats_port_6000_does_not_matter(router, zmq_flag):
+    """meshcat's own default (6000, then 6001, ... on the page's host, a line on stderr for each
+    one taken) is not used: the drawing socket binds 127.0.0.1 only, at --zmq-port or a free port,
+    also when the page is served on another address (127.0.0.2, loopback too), and nothing stray
+    reaches stdout or stderr."""
+    held = _hold(6000)
+    zmq_port = free_port() if zmq_flag else 0
+    argv = [WBIK, "view", "--connect", router, "--sticks", "--port", str(free_port()), "--host", "127.0.0.2"]
+    if zmq_flag:
+        argv += ["--zmq-port", str(zmq_port)]
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=USER_ENV)
+    try:
+        line = proc.stdout.readline()
+        assert "open http" in line, (line, proc.stderr.read() if proc.poll() is not None else "")
+        sockets = listening(proc.pid)
+        drawing = [(ip, p) for ip, p in sockets if ip != "127.0.0.2"]
+        assert len(drawing) == 1 and drawing[0][0] == "127.0.0.1", sockets
+        if zmq_port:
+            assert drawing[0][1] == zmq_port, sockets
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        if held is not None:
+            held.close()
+    assert proc.returncode == 0
+    assert err == "" and out == "", (out, err)

@@ -5,14 +5,17 @@ configuration (base pose target from the state, joint setpoints), the foot targe
 orange: swing) and the terrain named in the state. The robot is drawn with its URDF meshes from
 example-robot-data, or as a stick figure when they cannot be loaded (``--sticks`` forces it).
 meshcat's server (its web page and websocket, and the ZeroMQ socket the drawing commands go
-through) runs on a thread of this process, bound to ``--host`` (default 127.0.0.1) and ``--port``
-(default 7000) only: no network beyond loopback unless asked, and no server process left behind
-whatever signal ends the viewer.
+through) runs on a thread of this process: the page on ``--host`` (default 127.0.0.1) and
+``--port`` (default 7000), the ZeroMQ socket on 127.0.0.1 only, at ``--zmq-port`` (default 0: a
+free port the system picks, so other viewers on the machine never collide with it). No network
+beyond loopback unless asked, and no server process left behind whatever signal ends the viewer.
 """
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
+import io
 import queue
 import signal
 import sys
@@ -78,10 +81,11 @@ def terrain_mesh(spec: str, center=(0.0, 0.0), size: float = 6.0, n: int = 61):
 
 class MeshcatServer:
     """meshcat's web and ZeroMQ server on a daemon thread of this process, its page and websocket on
-    ``host:port`` and its ZeroMQ socket on 127.0.0.1 (the first free port from 6000)."""
+    ``host:port`` and its ZeroMQ socket on 127.0.0.1:``zmq_port`` (0: a free port the system picks;
+    meshcat's own default, the first free port from 6000 on ``host``, printed a line for each one taken)."""
 
-    def __init__(self, host: str = "127.0.0.1", port: int = 7000, timeout: float = 10.0):
-        self.host, self.port = host, port
+    def __init__(self, host: str = "127.0.0.1", port: int = 7000, timeout: float = 10.0, zmq_port: int = 0):
+        self.host, self.port, self.zmq_port = host, port, zmq_port
         self._ready: queue.Queue = queue.Queue()
         self._loop = None
         self._thread = threading.Thread(target=self._run, name="wbik-view-meshcat", daemon=True)
@@ -95,9 +99,11 @@ class MeshcatServer:
         self.zmq_url, self.web_url = outcome
 
     def _run(self) -> None:
+        import zmq
         from meshcat.servers.zmqserver import ZMQWebSocketBridge
 
         host, port = self.host, self.port
+        zmq_url = f"tcp://127.0.0.1:{self.zmq_port or '*'}"
 
         class Bridge(ZMQWebSocketBridge):
             def make_app(self):  # bind the page and the websocket to ``host`` only (meshcat binds every interface)
@@ -106,9 +112,13 @@ class MeshcatServer:
                 app.listen = lambda p, **kw: listen(p, address=host, **kw)
                 return app
 
+            def setup_zmq(self, url):  # the address ZeroMQ really bound (``*``: the port it picked)
+                sock, stream, _ = super().setup_zmq(url)
+                return sock, stream, sock.getsockopt(zmq.LAST_ENDPOINT).decode()
+
         try:
             asyncio.set_event_loop(asyncio.new_event_loop())
-            bridge = Bridge(host=host, port=port)
+            bridge = Bridge(zmq_url=zmq_url, host=host, port=port)
         except BaseException as exc:  # the port is taken, the address is not ours, ...
             self._ready.put(exc)
             return
@@ -129,7 +139,8 @@ class LiveView:
 
         self.robot = robot
         self.g = g
-        self.vis = meshcat.Visualizer(zmq_url=zmq_url) if zmq_url else meshcat.Visualizer()
+        with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints its URL; `wbik view` says it in its own line
+            self.vis = meshcat.Visualizer(zmq_url=zmq_url) if zmq_url else meshcat.Visualizer()
         self.pin_viz = None
         if not sticks:
             try:
@@ -188,6 +199,8 @@ def _stop_on(*signals_) -> None:
 
 
 def cmd_view(args) -> int:
+    import zmq
+
     from wbik.core import robot_names
 
     from wbik_client import protocol
@@ -195,6 +208,8 @@ def cmd_view(args) -> int:
 
     if not (args.fps > 0):
         raise CliError(f"--fps must be positive, got {args.fps:g}")
+    if not 0 <= args.zmq_port <= 65535:
+        raise CliError(f"--zmq-port must be a port number, 0 to 65535, got {args.zmq_port}")
     try:
         robot = load_robot(args.robot)
     except KeyError:
@@ -220,10 +235,13 @@ def cmd_view(args) -> int:
     server = None
     try:
         try:
-            server = MeshcatServer(args.host, args.port)
+            server = MeshcatServer(args.host, args.port, zmq_port=args.zmq_port)
         except OSError as exc:
             raise CliError(f"cannot serve the viewer on {args.host}:{args.port} ({exc.strerror or exc}): pick another "
                            "with --port or --host") from None
+        except zmq.ZMQError as exc:
+            raise CliError(f"cannot bind the viewer's drawing socket on 127.0.0.1:{args.zmq_port} ({exc}): pick "
+                           "another with --zmq-port (0: any free port)") from None
         view = LiveView(robot, sticks=args.sticks, zmq_url=server.zmq_url)
         print(f"wbik view: open {view.url} in a browser (Ctrl-C to stop)", flush=True)
         if args.open:
@@ -260,5 +278,8 @@ def add_parser(sub) -> None:
     p.add_argument("--host", default="127.0.0.1",
                    help="address the viewer page is served on (default 127.0.0.1: this machine only)")
     p.add_argument("--port", type=int, default=7000, help="port of the viewer page (default 7000)")
+    p.add_argument("--zmq-port", type=int, default=0, metavar="PORT",
+                   help="port of meshcat's drawing socket, always on 127.0.0.1 (default 0: a free port the system "
+                        "picks)")
     session_args(p)
     p.set_defaults(func=cmd_view)
