@@ -5,7 +5,9 @@ Everything binds to 127.0.0.1; multicast scouting is off, so tests never touch a
 
 from __future__ import annotations
 
+import signal
 import socket
+import subprocess
 
 import pytest
 import zenoh
@@ -47,3 +49,20 @@ def client(router, service):
     assert c.wait_for_service(10.0), "service liveliness token not seen"
     yield c
     c.close()
+
+
+@pytest.fixture
+def served(tmp_path):
+    """`wbik serve` with the walking stream on a free port, in its own process; yields (endpoint, log path)."""
+    from helpers import USER_ENV, WBIK
+
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    log = tmp_path / "serve.mcap"
+    proc = subprocess.Popen([WBIK, "serve", "--listen", ep, "--log", str(log)],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=USER_ENV)
+    assert "serving" in proc.stdout.readline()
+    assert "walking stream" in proc.stdout.readline()
+    yield ep, log
+    proc.send_signal(signal.SIGTERM)
+    out, _ = proc.communicate(timeout=30)
+    assert proc.returncode == 0, out

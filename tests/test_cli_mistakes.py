@@ -99,7 +99,12 @@ def test_mistakes_in_flags_and_files_are_exit_2_in_one_line(tmp_path):
                                              "--listen", dead],
                                             "cannot write the log at /proc/wbik-nope.mcap: No such file or directory"),
         "serve-bad-config": (["serve", "--config", str(tmp_path / "bad.toml")],
-                             "'log_dri' is not a flag of `wbik serve` (did you mean 'log-dir'?)"),
+                             "wbik serve: error: --config"),
+        "serve-bad-config-key": (["serve", "--config", str(tmp_path / "bad.toml")],
+                                 "'log_dri' is not a flag of `wbik serve` (did you mean 'log-dir'?)"),
+        "walk-bad-gait": (["walk", "--gait", "gallop", "--connect", dead], "wbik walk: error: --gait: unknown gait"),
+        "solve-missing-urdf": (["solve", "--robot", str(tmp_path / "nope.urdf"), "--connect", dead, *FEET],
+                               "wbik solve: error: --robot"),
         "walk-missing-script": (["walk", str(tmp_path / "walk.json"), "--connect", dead], "No such file"),
         "plot-missing-log": (["plot", str(tmp_path / "none.mcap")], "no such file"),
         "log-info-not-mcap": (["log", "info", str(tmp_path / "typo.json")], "is not an MCAP file"),
@@ -132,9 +137,14 @@ def test_an_error_reply_and_no_service_are_told_apart(router, service):
     one_line(bad, "ERROR_CODE_UNKNOWN_FRAME (feet[0].frame)")
     nobody = wbik("solve", "--connect", router, "--namespace", "nobody", *FEET, "--timeout", "1")
     assert nobody.returncode == 3
-    one_line(nobody, "no wbik service answered on 'wbik/nobody/solve' within 1 s")
+    # the query ends at once with no reply (nothing serves the key, or a policy refused it): said so, not "within 1 s"
+    one_line(nobody, "no wbik service answered on 'wbik/nobody/solve': the query ended after 0.")
     ok = wbik("solve", "--connect", router, *FEET, "--base", "0,0,0.26")
     assert ok.returncode == 0 and json.loads(ok.stdout)["status"] == "SOLVE_STATUS_CONVERGED", ok.stderr
+    # the robot given as the URDF path the service was started with: its namespace is the URDF's robot name
+    urdf = str(service.robot.urdf_path)
+    by_path = wbik("solve", "--connect", router, "--robot", urdf, *FEET, "--base", "0,0,0.26")
+    assert by_path.returncode == 0 and json.loads(by_path.stdout)["status"] == "SOLVE_STATUS_CONVERGED", by_path.stderr
 
 
 @pytest.mark.parametrize("argv", [["solve", "--timeout", "0"], ["walk", "--rate", "0"],

@@ -7,7 +7,6 @@ from __future__ import annotations
 import json
 import re
 import shlex
-import signal
 import subprocess
 import threading
 import time
@@ -24,26 +23,11 @@ from wbik_client import protocol
 
 SUMMARY = re.compile(r"wbik walk: (\d+) commands sent, (\d+) setpoints and (\d+) states received, the plan moved "
                      r"the base (\d+\.\d+) m "
-                     r"and turned it (-?\d+)°, (\d+) missed ticks")
+                     r"and turned it (-?\d+)° \(open loop: no measurements, the plan only\), (\d+) missed ticks")
 
 
 def wbik(*args: str, timeout: float = 90.0) -> subprocess.CompletedProcess:
     return subprocess.run([WBIK, *args], capture_output=True, text=True, timeout=timeout, env=USER_ENV)
-
-
-@pytest.fixture
-def served(tmp_path):
-    """`wbik serve` with the walking stream on a free port; yields (endpoint, log path)."""
-    ep = f"tcp/127.0.0.1:{free_port()}"
-    log = tmp_path / "serve.mcap"
-    proc = subprocess.Popen([WBIK, "serve", "--listen", ep, "--log", str(log)],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=USER_ENV)
-    assert "serving" in proc.stdout.readline()
-    assert "walking stream" in proc.stdout.readline()
-    yield ep, log
-    proc.send_signal(signal.SIGTERM)
-    out, _ = proc.communicate(timeout=30)
-    assert proc.returncode == 0, out
 
 
 def decoded(log, topic: str, schema: str) -> list:
@@ -153,21 +137,28 @@ def test_info_lists_the_model_and_the_service_answers_the_same(served):
 
 
 def test_feet_from_the_readme_lifts_the_foot_and_puts_it_back(served):
+    """After the README's walk the robot stands elsewhere: the README's relative target is still reached."""
     ep, log = served
-    line = next(
-        ln for ln in readme_block_after("## Walking: base commands in").splitlines() if ln.startswith("wbik feet"))
-    argv = shlex.split(line, comments=True)[1:]
+    block = readme_block_after("## Walking: base commands in").splitlines()
+    walk = shlex.split(next(ln for ln in block if ln.startswith("wbik walk --vx")), comments=True)[1:]
+    walk[walk.index("--duration") + 1] = "2"
+    assert wbik(*walk, "--connect", ep).returncode == 0
+    argv = shlex.split(next(ln for ln in block if ln.startswith("wbik feet")), comments=True)[1:]
+    assert "--relative" in argv
     out = wbik(*argv, "--connect", ep, "--duration", "1.5")
     assert out.returncode == 0, out.stderr
-    m = re.search(
-        r"wbik feet: FL_foot at \(\+0\.25\d*, \+0\.13\d*, \+0\.08\d*\), (\d+\.\d) mm from its target", out.stdout)
+    target = re.search(r"wbik feet: FL_foot target \((\S+), (\S+), (\S+)\) m in the world frame", out.stdout)
+    assert target and float(target.group(1)) > 0.5, out.stdout  # ahead of the stand: the walk moved the robot
+    m = re.search(r"wbik feet: FL_foot at \(.*\), (\d+\.\d) mm from its target \(planned: open loop", out.stdout)
     assert m and float(m.group(1)) < 10.0, out.stdout
+
     def put_back():  # the last command the log holds (live: flushed so far) is the empty one
         cmds = decoded(log, "/wbik/go1/cmd/feet", "wbik.v1.FeetCommand")
         return len(cmds) >= 20 and len(cmds[-1].feet) == 0 and cmds
     assert wait_until(put_back, 10.0)
     cmds = put_back()
     assert [t.frame for t in cmds[0].feet] == ["FL_foot"] and all(len(c.feet) == 1 for c in cmds[:-1])
+    assert cmds[0].feet[0].position.z == pytest.approx(0.02 + 0.06, abs=1e-6)  # 6 cm above its stand
 
 
 def test_solve_method_and_restarts_reach_the_service(served):

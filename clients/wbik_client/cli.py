@@ -18,7 +18,7 @@ import sys
 
 from google.protobuf import json_format
 
-from .cli_support import CliError, Exit, first_line, parse_floats, parse_foot, session_args
+from .cli_support import CliError, Exit, first_line, namespace_of, parse_floats, parse_foot, robot_name, session_args
 
 # modules of wbik_client besides `solve` below, each with add_parser(subparsers)
 CLIENT_COMMANDS: tuple[str, ...] = ("feet", "info")
@@ -58,7 +58,6 @@ def read_request(path: str):
 def cmd_solve(args) -> int:
     from wbik.v1 import solve_pb2
 
-    from . import protocol
     from .client import ServiceUnavailable, WbikClient, WbikError, make_request
 
     if not (math.isfinite(args.timeout) and args.timeout > 0):
@@ -74,14 +73,11 @@ def cmd_solve(args) -> int:
         opts = {k: v for k, v in (("method", args.method), ("backend", args.backend),
                                   ("max_iterations", args.max_iterations),
                                   ("tolerance", args.tolerance), ("restarts", args.restarts)) if v}
-        req = make_request(feet, base, robot=args.robot, **opts)
-    try:
-        ns = protocol.check_robot_name(args.namespace or args.robot)
-    except ValueError as exc:
-        raise CliError(str(exc)) from None
+        req = make_request(feet, base, robot=robot_name(args.robot), **opts)
+    ns = namespace_of(args)
     from .cli_support import open_session
 
-    with open_session(args) as session, WbikClient(args.robot, namespace=ns, session=session,
+    with open_session(args) as session, WbikClient(robot_name(args.robot), namespace=ns, session=session,
                                                    timeout=args.timeout) as client:
         try:
             reply = client.call(req)
@@ -178,7 +174,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser(argv).parse_args(argv)
     except CliError as exc:  # e.g. a --config file that is not valid
-        print(f"wbik: error: {exc}", file=sys.stderr)
+        name = command_of(argv)
+        print(f"wbik{f' {name}' if name else ''}: error: {exc}", file=sys.stderr)
         return int(exc.code)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(asctime)s %(name)s %(levelname)s %(message)s")
@@ -188,7 +185,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"wbik {args.command}: error: {exc}", file=sys.stderr)
         return int(exc.code)
     except KeyboardInterrupt:
-        return 130
+        return int(Exit.INTERRUPTED)
     except BrokenPipeError:  # the reader of our output went away (`wbik info | head`): nothing more to say
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return int(Exit.OK)

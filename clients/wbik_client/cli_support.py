@@ -16,6 +16,8 @@ code   name           meaning
                       the key expression, no walking-stream state or setpoints, nothing to plot or
                       replay in a log
 4      NOT_INSTALLED  the command needs the service's part of wbik (``pip install 'wbik[server]'``)
+130    INTERRUPTED    Ctrl-C (SIGINT): ``walk`` and ``feet`` first send their stop and print what
+                      the robot did so far
 =====  =============  ==========================================================================
 """
 
@@ -38,6 +40,7 @@ class Exit(enum.IntEnum):
     USAGE = 2
     UNREACHABLE = 3
     NOT_INSTALLED = 4
+    INTERRUPTED = 130
 
 
 def exit_codes_help(meanings: dict[Exit, str]) -> str:
@@ -76,6 +79,33 @@ def parse_foot(spec: str) -> tuple[str, list[float]]:
                        "lists a robot's feet)")
     return frame, parse_floats(xyz, f"--foot {frame}", (3,))
 
+
+
+def robot_name(robot: str) -> str:
+    """The name a service gives ``robot``: a model's name as it is, a URDF path's ``<robot name=...>``
+    (read here without loading the model, as `wbik serve --robot PATH` names it; the file's stem
+    when the URDF has none). CliError for a URDF that is missing or not XML."""
+    if not robot.endswith(".urdf"):
+        return robot
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.parse(robot).getroot()
+    except OSError as exc:
+        raise CliError(f"--robot {robot}: {exc.strerror or exc}") from None
+    except ET.ParseError as exc:
+        raise CliError(f"--robot {robot} is not a URDF (XML): {exc}") from None
+    return root.get("name") or Path(robot).stem
+
+
+def namespace_of(args) -> str:
+    """``wbik/<namespace>/...`` of the service a command talks to: ``--namespace``, else the name of
+    ``--robot`` (a model, or a URDF path's robot name, as `wbik serve` takes it). CliError when it
+    is not a valid key-expression chunk."""
+    try:
+        return protocol.check_robot_name(args.namespace or robot_name(args.robot))
+    except ValueError as exc:
+        raise CliError(f"{exc}: give --namespace" if not args.namespace else f"--namespace: {exc}") from None
 
 
 # -- the session flags of every client command ---------------------------------------------------

@@ -34,12 +34,16 @@ class WbikError(Exception):
 class ServiceUnavailable(WbikError):
     """No service answered within the timeout."""
 
-    def __init__(self, key: str, timeout: float):
+    def __init__(self, key: str, timeout: float, elapsed: float | None = None):
         self.code = "UNAVAILABLE"
         self.error = None
-        Exception.__init__(self,
-                           f"no wbik service answered on {key!r} within {timeout:g} s (is `wbik serve` "
-                           "running and reachable?)")
+        if elapsed is not None and elapsed < 0.5 * timeout:  # the query ended at once: nothing on the key took it
+            text = (f"no wbik service answered on {key!r}: the query ended after {elapsed:.2f} s without a reply "
+                    "(no service serves this namespace, or an access policy refused the query: `wbik serve "
+                    "--acl-audit FILE` shows refusals)")
+        else:
+            text = f"no wbik service answered on {key!r} within {timeout:g} s (is `wbik serve` running and reachable?)"
+        Exception.__init__(self, text)
 
 
 def _vec3(v: Sequence[float]) -> common_pb2.Vec3:
@@ -106,11 +110,12 @@ class WbikClient:
         timeout = self.timeout if timeout is None else timeout
         if not (isinstance(timeout, (int, float)) and 0 < timeout < float("inf")):
             raise ValueError(f"timeout must be a positive number of seconds, got {timeout!r}")
+        t0 = time.monotonic()
         replies = self.session.get(self.key, payload=request.SerializeToString(), timeout=timeout)
         try:
             reply = receive(replies, self.busy_wait_s)  # the first reply is the answer
         except zenoh.ZError:  # the get ended without a reply: no service matched the key
-            raise ServiceUnavailable(self.key, timeout) from None
+            raise ServiceUnavailable(self.key, timeout, time.monotonic() - t0) from None
         if reply.ok is not None:
             msg = solve_pb2.SolveReply()
             msg.ParseFromString(reply.ok.payload.to_bytes())

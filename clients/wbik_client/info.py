@@ -15,7 +15,7 @@ from google.protobuf import json_format
 from wbik.v1 import info_pb2
 
 from . import protocol
-from .cli_support import CliError, Exit, open_session, session_args
+from .cli_support import CliError, Exit, namespace_of, open_session, session_args
 
 
 def local_info(robot: str) -> info_pb2.RobotInfo:
@@ -74,10 +74,7 @@ def cmd_info(args) -> int:
     if args.remote:
         if not (args.timeout > 0):
             raise CliError(f"--timeout must be positive, got {args.timeout:g}")
-        try:
-            ns = protocol.check_robot_name(args.namespace or args.robot)
-        except ValueError as exc:
-            raise CliError(str(exc)) from None
+        ns = namespace_of(args)
         with open_session(args) as session:
             info = remote_info(session, ns, args.timeout)
     else:

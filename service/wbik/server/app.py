@@ -112,9 +112,8 @@ class ServiceApp:
                            "walk_rate": options.log_walk_visual_rate} if options.log_visuals else None
                 self.mcap = LogProcess(path, queue_size=options.log_queue_size,
                                        writer=writer, visuals=visuals, nice=options.log_nice)
-                if not self.mcap.wait_ready():
-                    log.error("the log writer process did not start: serving without a log (every message "
-                              "is counted as dropped)")
+                if not self.mcap.wait_ready():  # a service that promised a log never serves without it
+                    raise self.mcap.start_error or OSError("the log writer process did not start")
             else:
                 self.mcap = McapLog(path, **writer)
                 if options.log_visuals:

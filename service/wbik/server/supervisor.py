@@ -414,7 +414,8 @@ class Supervisor:
                 self._stop_worker(self.workers[role])
         dropped = sum(w.total("log_dropped") for w in self.workers.values())
         if self.mcap is not None:
-            self.say(logging.INFO, f"stopped after {self.requests()} requests")
+            n = self.requests()
+            self.say(logging.INFO, f"stopped after {n} request{'' if n == 1 else 's'}")
             stats = self.mcap.close()
             stats.dropped += dropped
             log.info("log %s: %d messages written, %d dropped", stats.path, stats.written, stats.dropped)

@@ -474,8 +474,11 @@ def cmd_serve(args) -> int:
         ns, so = sup.namespace, opts.stream
         idle = f"idle at {so.idle_rate:g} Hz without subscribers" if so.idle_rate > 0 else "never idle"
         where = describe(opts.stream_placement)
+        # the gaits are for four feet: a robot with another number stands and balances (the walking controller's rule)
+        n_feet = len(sup.robot.feet)
+        gait = f"gait {so.gait}" if n_feet == 4 else f"stands and balances on its {n_feet} feet"
         print(f"wbik: walking stream {protocol.cmd_base(ns)} → {protocol.joints(ns)}, {protocol.state(ns)} at "
-              f"{so.rate:g} Hz (gait {so.gait}, terrain {so.terrain}); {idle}" + (f"; on {where}" if where else ""),
+              f"{so.rate:g} Hz ({gait}, terrain {so.terrain}); {idle}" + (f"; on {where}" if where else ""),
               flush=True)
     if latency_note:
         print(latency_note, flush=True)
@@ -488,7 +491,8 @@ def cmd_serve(args) -> int:
         sup.close()
     if code:
         raise CliError(f"{sup.failure}; the service stopped. Log {sup.log_path or 'off'} finished", Exit.NOT_MET)
-    print(f"wbik: stopped after {sup.requests()} requests; log {sup.log_path or 'off'} finished", flush=True)
+    n = sup.requests()
+    print(f"wbik: stopped after {n} request{'' if n == 1 else 's'}; log {sup.log_path or 'off'} finished", flush=True)
     return Exit.OK
 
 

@@ -124,17 +124,13 @@ def _loop(screen, pub, rate: float) -> None:
 def cmd_teleop(args) -> int:
     import curses
 
-    from wbik_client import protocol
-    from wbik_client.cli_support import CliError, open_session
+    from wbik_client.cli_support import CliError, namespace_of, open_session
 
     from .walk import CommandPublisher
 
     if not sys.stdin.isatty():
         raise CliError("wbik teleop needs a terminal (use `wbik walk` for scripts)")
-    try:
-        ns = protocol.check_robot_name(args.namespace or args.robot)
-    except ValueError as exc:
-        raise CliError(str(exc)) from None
+    ns = namespace_of(args)
     with open_session(args) as session, CommandPublisher(ns, session=session) as pub:
         try:
             curses.wrapper(_loop, pub, args.rate)

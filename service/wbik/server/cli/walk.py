@@ -5,7 +5,13 @@ segment ``{"duration": s, "vx": m/s, "vy": m/s, "wz": rad/s, "gait": ..., "heigh
 "pitch": rad}`` (all but ``duration`` optional), or one segment from the flags
 (``--vx 0.3 --duration 5``), or by default the 20 s reference walk (trot forward at 0.5 m/s, turn,
 step sideways, stop). Commands go to ``wbik/<ns>/cmd/base`` at ``--rate`` Hz; the robot's state on
-``wbik/<ns>/state`` feeds a progress bar. A stop (zero command, gait ``stand``) is sent at the end.
+``wbik/<ns>/state`` feeds a progress bar. A stop (zero command, gait ``stand``) is sent at the end,
+and on Ctrl-C (then the summary so far, exit 130).
+
+The summary says what the robot did: in closed loop how far the estimate of the base
+(``RobotState.base_estimate``) moved and turned, in open loop how far the plan did (no
+measurement: the plan is all there is), saying which. A fall (``LOOP_MODE_FALLEN``) is exit 1;
+``wbik walk --resume`` sends the explicit command after which the robot walks again.
 
 :class:`CommandPublisher` is the small publisher ``wbik teleop`` shares.
 """
@@ -16,6 +22,7 @@ import argparse
 import itertools
 import json
 import math
+import signal
 import sys
 import threading
 import time
@@ -34,8 +41,9 @@ from wbik_client import protocol
 # -- publishing commands -------------------------------------------------------------------------
 class CommandPublisher:
     """Publishes BaseCommand on ``wbik/<ns>/cmd/base``, keeps the latest RobotState, and counts what
-    comes back: states and joint setpoints received, the path the planned base travelled, the
-    ticks the loop missed while it was watched."""
+    comes back: states and joint setpoints received, the path the base travelled — the estimate's
+    in closed loop, the plan's in open loop —, the ticks the loop missed while it was watched, and
+    the first fallen state."""
 
     def __init__(self, namespace: str = "go1", *, connect: list[str] | None = None,
                  config_file: str | None = None, session: zenoh.Session | None = None):
@@ -50,8 +58,9 @@ class CommandPublisher:
         self.states = 0
         self.setpoints = 0
         self.sent = 0
-        self.path_length = 0.0  # metres the planned base travelled (x, y) in the states received
-        self.turned = 0.0       # radians it turned about z
+        self.path = {"closed": 0.0, "open": 0.0}    # metres the base travelled (x, y): estimate, plan
+        self.turns = {"closed": 0.0, "open": 0.0}   # radians it turned about z
+        self.fell: stream_pb2.RobotState | None = None  # the first state that says the robot fell
         self._subs = [self.session.declare_subscriber(protocol.state(ns), self._on_state),
                       self.session.declare_subscriber(protocol.joints(ns), self._on_joints)]
 
@@ -59,13 +68,18 @@ class CommandPublisher:
         m = stream_pb2.RobotState()
         m.ParseFromString(sample.payload.to_bytes())
         with self._lock:
-            if self.state is not None:
-                a, b = self.state.base.position, m.base.position
-                self.path_length += math.hypot(b.x - a.x, b.y - a.y)
-                turn = _yaw(m.base.orientation) - _yaw(self.state.base.orientation)
-                self.turned += abs(math.remainder(turn, math.tau))
+            prev = self.state
+            if prev is not None:
+                loop = _loop(m)
+                if loop is not None and loop == _loop(prev):  # no sum across a change of loop (re-anchoring)
+                    a, b = _base(prev, loop), _base(m, loop)
+                    self.path[loop] += math.hypot(b.position.x - a.position.x, b.position.y - a.position.y)
+                    turn = _yaw(b.orientation) - _yaw(a.orientation)
+                    self.turns[loop] += abs(math.remainder(turn, math.tau))
             else:
                 self.first_state = m
+            if m.mode == stream_pb2.LOOP_MODE_FALLEN and self.fell is None:
+                self.fell = m
             self.state = m
             self.states += 1
 
@@ -77,8 +91,9 @@ class CommandPublisher:
         with self._lock:
             return self.state
 
-    def send(self, cmd: BaseCommand) -> stream_pb2.BaseCommand:
+    def send(self, cmd: BaseCommand, *, resume: bool = False) -> stream_pb2.BaseCommand:
         m = to_message(cmd, next(self._seq))
+        m.resume = resume
         self._pub.put(m.SerializeToString())
         self.sent += 1
         return m
@@ -101,8 +116,10 @@ class CommandPublisher:
             first, last = self.first_state, self.state
             missed = last.timing.missed_total - first.timing.missed_total if first is not None else 0
             rejected = last.rejected_commands - first.rejected_commands if first is not None else 0
-            return WalkSummary(self.sent, self.states, self.setpoints, self.path_length, self.turned,
-                               missed, rejected, last.last_error if last is not None else "")
+            return WalkSummary(self.sent, self.states, self.setpoints, self.path["closed"], self.turns["closed"],
+                               self.path["open"], self.turns["open"], missed, rejected,
+                               last.last_error if last is not None else "",
+                               self.fell.fall_reason or "the estimate says so" if self.fell is not None else "")
 
     def close(self) -> None:
         for h in (*self._subs, self._pub):
@@ -120,6 +137,20 @@ class CommandPublisher:
         self.close()
 
 
+def _loop(m: stream_pb2.RobotState) -> str | None:
+    """Which base a state's travel is read from: "closed" (the estimate), "open" (the plan), or
+    None (fallen: the robot does not walk)."""
+    if m.mode == stream_pb2.LOOP_MODE_CLOSED and m.HasField("base_estimate"):
+        return "closed"
+    if m.mode == stream_pb2.LOOP_MODE_FALLEN:
+        return None
+    return "open"
+
+
+def _base(m: stream_pb2.RobotState, loop: str):
+    return m.base_estimate if loop == "closed" else m.base
+
+
 def _yaw(q) -> float:
     """Yaw of a quaternion (x, y, z, w) about the world z axis."""
     return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
@@ -129,21 +160,42 @@ def _yaw(q) -> float:
 class WalkSummary:
     """What a walk sent and what came back while it ran."""
 
-    commands: int          # BaseCommands published
-    states: int            # RobotStates received
-    setpoints: int         # JointSetpoints received
-    distance: float        # metres the planned base travelled
-    turned: float          # radians it turned about z
-    missed_ticks: int      # control ticks the loop missed during the walk (not since the service started)
-    rejected: int          # commands the service rejected during the walk
-    last_error: str = ""   # why the last one was rejected
+    commands: int            # BaseCommands published
+    states: int              # RobotStates received
+    setpoints: int           # JointSetpoints received
+    measured_distance: float  # metres the estimated base travelled in closed loop
+    measured_turned: float   # radians it turned about z
+    planned_distance: float  # metres the planned base travelled in open loop (no measurements)
+    planned_turned: float
+    missed_ticks: int        # control ticks the loop missed during the walk (not since the service started)
+    rejected: int            # commands the service rejected during the walk
+    last_error: str = ""     # why the last one was rejected
+    fell: str = ""           # why the robot fell, when it did
+
+    @property
+    def distance(self) -> float:
+        return self.measured_distance + self.planned_distance
+
+    @property
+    def turned(self) -> float:
+        return self.measured_turned + self.planned_turned
 
     def format(self) -> str:
+        closed = self.measured_distance > 0 or self.measured_turned > 0
+        opened = self.planned_distance > 0 or self.planned_turned > 0 or not closed
+        moved = []
+        if closed:
+            moved.append(f"the robot moved the base {self.measured_distance:.2f} m and turned it "
+                         f"{math.degrees(self.measured_turned):.0f}° (measured: closed loop, the estimate)")
+        if opened:
+            moved.append(f"the plan moved the base {self.planned_distance:.2f} m and turned it "
+                         f"{math.degrees(self.planned_turned):.0f}° (open loop: no measurements, the plan only)")
         line = (f"wbik walk: {self.commands} commands sent, {self.setpoints} setpoints and "
-                f"{self.states} states received, the plan moved the base {self.distance:.2f} m and turned it "
-                f"{math.degrees(self.turned):.0f}°, {self.missed_ticks} missed ticks")
+                f"{self.states} states received, {' and '.join(moved)}, {self.missed_ticks} missed ticks")
         if self.rejected:
             line += f", {self.rejected} commands rejected ({self.last_error})"
+        if self.fell:
+            line += f"; the robot fell ({self.fell})"
         return line
 
 
@@ -201,11 +253,35 @@ def load_script(path: str | Path) -> list[Segment]:
 def script_from_args(args) -> list[Segment]:
     if args.script:
         return load_script(args.script)
+    if args.gait:
+        try:
+            gait_named(args.gait)
+        except (KeyError, ValueError) as exc:
+            raise ValueError(f"--gait: {exc.args[0] if exc.args else exc}") from None
     if any(v is not None for v in (args.vx, args.vy, args.wz, args.duration)):
         cmd = BaseCommand(args.vx or 0.0, args.vy or 0.0, args.wz or 0.0, args.height, gait=args.gait)
         cmd.validate()
         return [Segment(args.duration or 5.0, cmd)]
+    if getattr(args, "resume", False):
+        return []  # --resume alone: the resume command, no walk
     return scripted_walk(args.gait or "trot")
+
+
+def resume(publisher: CommandPublisher, timeout: float, period: float = 0.02) -> stream_pb2.RobotState | None:
+    """Send the explicit resume a fallen robot waits for (``BaseCommand.resume`` on a standing zero
+    command) at 1/``period`` Hz until a state says it is no longer fallen, at most ``timeout`` s;
+    that state, or None."""
+    deadline = time.monotonic() + timeout
+    sent = 0
+    while True:
+        publisher.send(BaseCommand(gait="stand"), resume=True)
+        sent += 1
+        time.sleep(period)
+        state = publisher.latest()
+        if sent >= 3 and state is not None and state.mode != stream_pb2.LOOP_MODE_FALLEN:
+            return state
+        if time.monotonic() >= deadline:
+            return None
 
 
 def progress_line(t: float, total: float, seg_index: int, n_segs: int, cmd: BaseCommand,
@@ -231,28 +307,41 @@ def run_walk(segments: list[Segment], publisher: CommandPublisher, *,
     period = 1.0 / rate
     t0 = time.monotonic()
     ends = list(itertools.accumulate(seg.duration for seg in segments))  # each segment's end time
-    k = 0
-    while True:
-        t = time.monotonic() - t0
-        if t >= total:
-            break
-        idx = next((i for i, end in enumerate(ends) if t < end), len(segments) - 1)
-        cmd = segments[idx].command
-        publisher.send(cmd)
-        if progress and k % max(1, int(rate / 10)) == 0:
-            out.write("\r" + progress_line(t, total, idx, len(segments), cmd, publisher.latest(),
-                                           missed_before=publisher.missed_before()))
+    k, t = 0, 0.0
+    try:
+        while True:
+            t = time.monotonic() - t0
+            if t >= total:
+                break
+            idx = next((i for i, end in enumerate(ends) if t < end), len(segments) - 1)
+            cmd = segments[idx].command
+            publisher.send(cmd)
+            if progress and k % max(1, int(rate / 10)) == 0:
+                out.write("\r" + progress_line(t, total, idx, len(segments), cmd, publisher.latest(),
+                                               missed_before=publisher.missed_before()))
+                out.flush()
+            k += 1
+            time.sleep(max(0.0, t0 + k * period - time.monotonic()))
+    except KeyboardInterrupt:  # Ctrl-C: the robot is stopped before anything else is said
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second one must not cut the stop short
+        send_stop(publisher, period)
+        if progress:
+            out.write("\n")
             out.flush()
-        k += 1
-        time.sleep(max(0.0, t0 + k * period - time.monotonic()))
-    for _ in range(3):
-        publisher.send(BaseCommand(gait="stand"))
-        time.sleep(period)
+        raise
+    send_stop(publisher, period)
     if progress:
         out.write("\r" + progress_line(total, total, len(segments) - 1, len(segments), BaseCommand(),
                                        publisher.latest(), missed_before=publisher.missed_before()) + "\n")
         out.flush()
     return 0
+
+
+def send_stop(publisher: CommandPublisher, period: float = 0.02) -> None:
+    """The stop: a zero command with gait ``stand``, three times (one lost on the way is no matter)."""
+    for _ in range(3):
+        publisher.send(BaseCommand(gait="stand"))
+        time.sleep(period)
 
 
 def moves(segments: list[Segment]) -> bool:
@@ -261,7 +350,7 @@ def moves(segments: list[Segment]) -> bool:
 
 
 def cmd_walk(args) -> int:
-    from wbik_client.cli_support import CliError, Exit, open_session
+    from wbik_client.cli_support import CliError, Exit, namespace_of, open_session
 
     try:
         segments = script_from_args(args)
@@ -271,25 +360,52 @@ def cmd_walk(args) -> int:
         raise CliError(str(exc)) from None
     if not (math.isfinite(args.rate) and args.rate > 0):
         raise CliError(f"--rate must be a positive number of commands per second, got {args.rate:g}")
-    try:
-        ns = protocol.check_robot_name(args.namespace or args.robot)
-    except ValueError as exc:
-        raise CliError(str(exc)) from None
+    ns = namespace_of(args)
+    # Ctrl-C (SIGINT) stops the robot, also where it reached us ignored (a job started with `&` by a script)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    interrupted = False
     with open_session(args) as session, CommandPublisher(ns, session=session) as pub:
         if not pub.wait_for_state(args.wait):
             raise CliError(f"no state on {protocol.state(ns)} within {args.wait:g} s: is `wbik serve` running "
                            "with the stream on, and may this user subscribe to it?", Exit.UNREACHABLE)
         progress = args.progress if args.progress is not None else sys.stderr.isatty()
-        run_walk(segments, pub, rate=args.rate, progress=progress)
-        time.sleep(0.1)  # the last states on their way
+        try:
+            if args.resume:
+                state = resume(pub, args.wait, 1.0 / args.rate)
+                if state is None:
+                    raise CliError(f"the robot still says it fell after {args.wait:g} s of resume commands "
+                                   f"({pub.latest().fall_reason or 'no reason given'})", Exit.NOT_MET)
+                print(f"wbik walk: resumed: the loop is {_mode_name(state)}", flush=True)
+                pub.fell = None  # the fall before the resume is not this walk's
+            if segments:
+                run_walk(segments, pub, rate=args.rate, progress=progress)
+            time.sleep(0.1)  # the last states on their way
+        except KeyboardInterrupt:  # run_walk has sent the stop
+            interrupted = True
+            time.sleep(0.1)
         summary = pub.summary()
+        rejected_error = pub.latest().last_error
+    if not segments:
+        return Exit.OK
     print(summary.format(), flush=True)
     if summary.setpoints == 0:
         raise CliError(f"no joint setpoints came back on {protocol.joints(ns)}", Exit.UNREACHABLE)
+    if summary.fell:
+        raise CliError(f"the robot fell ({summary.fell}): it stands still, damped, until `wbik walk --resume`",
+                       Exit.NOT_MET)
+    if interrupted:
+        print("wbik walk: interrupted: the robot was sent a stop", file=sys.stderr, flush=True)
+        return Exit.INTERRUPTED
+    if summary.rejected:
+        raise CliError(f"the service rejected {summary.rejected} of the commands: {rejected_error}", Exit.USAGE)
     if moves(segments) and summary.distance < 0.01 and summary.turned < 0.01:
-        raise CliError("the robot never moved: the service did not act on the commands (an access policy that drops "
+        raise CliError("the robot never moved: no command reached the walking loop (an access policy that drops "
                        "this user's commands? `wbik serve --acl-audit FILE` shows refusals)", Exit.NOT_MET)
     return Exit.OK
+
+
+def _mode_name(state: stream_pb2.RobotState) -> str:
+    return stream_pb2.LoopMode.Name(state.mode).removeprefix("LOOP_MODE_").lower()
 
 
 def add_parser(sub) -> None:
@@ -310,5 +426,8 @@ def add_parser(sub) -> None:
     p.add_argument("--wait", type=float, default=5.0, help="seconds to wait for the stream's state (default 5)")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="progress bar on stderr (default: when a terminal)")
+    p.add_argument("--resume", action="store_true",
+                   help="after a fall: send the explicit resume (BaseCommand.resume) first, then walk the script if "
+                        "one is given")
     session_args(p)
     p.set_defaults(func=cmd_walk, script=None)
