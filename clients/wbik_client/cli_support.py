@@ -16,6 +16,7 @@ code   name           meaning
                       the key expression, no walking-stream state or setpoints, nothing to plot or
                       replay in a log
 4      NOT_INSTALLED  the command needs the service's part of wbik (``pip install 'wbik[server]'``)
+5      DISPLACED      ``wbik serve`` stopped because another one took its robot over (``--take-over``)
 130    INTERRUPTED    Ctrl-C (SIGINT): ``walk`` and ``feet`` first send their stop and print what
                       the robot did so far
 =====  =============  ==========================================================================
@@ -40,6 +41,7 @@ class Exit(enum.IntEnum):
     USAGE = 2
     UNREACHABLE = 3
     NOT_INSTALLED = 4
+    DISPLACED = 5
     INTERRUPTED = 130
 
 

@@ -20,6 +20,8 @@ key                            kind                           payload
 ``state``                      published every tick           RobotState
 ``alive/<instance>``           liveliness token               one per running service instance (its solve server)
 ``alive/<instance>/stream``    liveliness token               that instance's walking loop, while it ticks
+``takeover/<instance>``        liveliness token               a service that took the namespace over (any other
+                                                              instance on it stops: one owner per robot)
 =============================  =============================  ====================================================
 
 Waiting ("spin, then sleep"): on a virtual machine a CPU that has nothing to run for more than
@@ -84,6 +86,21 @@ def alive(ns: str, instance: str) -> str:
 
 def alive_any(ns: str) -> str:
     return f"{PREFIX}/{ns}/alive/*"
+
+
+def alive_all(ns: str) -> str:
+    """Every liveliness token of every service instance of ``ns``, their walking loops' included."""
+    return f"{PREFIX}/{ns}/alive/**"
+
+
+def takeover(ns: str, instance: str) -> str:
+    """Liveliness token of a service that took ``ns`` over (``wbik serve --take-over``): any other
+    instance on ``ns`` that sees it appear stops."""
+    return f"{PREFIX}/{ns}/takeover/{instance}"
+
+
+def takeover_any(ns: str) -> str:
+    return f"{PREFIX}/{ns}/takeover/*"
 
 
 def alive_stream(ns: str, instance: str) -> str:

@@ -64,6 +64,8 @@ class AppOptions:
     stream_placement: Placement = field(default_factory=Placement)
     # the CPU wake-up latency (µs) each worker asks of Linux while it is busy (cpu_latency.py); None: none asked
     cpu_latency_us: int | None = None
+    # wbik serve: take the namespace over from a live service on it (ownership.py); without: refuse to start
+    take_over: bool = False
 
 
 def _workspace(spec):

@@ -65,6 +65,7 @@ RESTART_WINDOW_S = 60.0
 SILENT_S = 10.0          # no heartbeat for this long: the worker hangs, it is killed
 START_TIMEOUT_S = 120.0  # a worker's start (imports, robot model, Zenoh session)
 STOP_TIMEOUT_S = 15.0
+DISPLACED = 5            # run()'s code when another service took the namespace over (wbik serve --take-over)
 
 
 class ServiceFailed(RuntimeError):
@@ -133,6 +134,7 @@ class Supervisor:
         self.link: PrivateLink | None = None
         self.workers: dict[str, _Worker] = {}
         self.failure: str | None = None
+        self.displaced: str | None = None  # why this service stopped: another one took its namespace over
         self._events: queue.Queue = queue.Queue()
         self._closed = False
         self._starting = False
@@ -200,6 +202,7 @@ class Supervisor:
                 "log_queue_size": o.log_queue_size,
                 "log_level": logging.getLogger().getEffectiveLevel(), "workspace": self.workspace,
                 "cpu_latency_us": o.cpu_latency_us}
+        take_over = {"take_over": o.take_over}
         link_auth = False
         if o.zenoh.mode == "router":
             self.link = PrivateLink.create()
@@ -207,7 +210,7 @@ class Supervisor:
             link_auth = self.link.router_config(o.zenoh, self.namespace)[1]
         self.workers["solve"] = _Worker("solve", WorkerConfig(role="solve", link=self.link, busy_poll_s=o.busy_poll_s,
                                                               zenoh_log=bool(security._AUDIT),
-                                                              placement=o.solve_placement, **base))
+                                                              placement=o.solve_placement, **take_over, **base))
         if self.stream_options is not None:
             self.workers["stream"] = _Worker("stream", WorkerConfig(role="stream", link=self.link, link_auth=link_auth,
                                                                     stream=self.stream_options,
@@ -290,6 +293,13 @@ class Supervisor:
                 self.say(logging.WARNING, f"{w.role} worker restarted (pid {ev.get('pid')})")
         elif kind in ("heartbeat", "stats"):
             w.counters = {k: v for k, v in ev.items() if k != "event"}
+        elif kind == "displaced":
+            w.fault = ev
+            if self.displaced is None:
+                self.displaced = (f"{keyexprs.namespace(self.namespace)} was taken over by another wbik service "
+                                  f"(instance {ev.get('by')}, started with --take-over): this one stopped streaming "
+                                  "setpoints")
+                self.say(logging.WARNING, self.displaced, stderr=False)  # `wbik serve` says it in one line
         elif kind in ("fault", "failed"):
             w.fault = ev
             w.counters = {k: v for k, v in ev.items() if k not in ("event", "error", "traceback")} or w.counters
@@ -329,8 +339,8 @@ class Supervisor:
         w.control.close()
         w.control = None
         w.add_totals()
-        if w.stopping or self._starting:
-            return  # asked for, or start() reports it
+        if w.stopping or self._starting or self.displaced is not None:
+            return  # asked for, start() reports it, or another service owns the robot now: no restart
         now = time.monotonic()
         why = self._exit_text(w)
         if w.fault:
@@ -355,8 +365,9 @@ class Supervisor:
 
     # -- run -------------------------------------------------------------------------------------
     def run(self, stop: threading.Event) -> int:
-        """Watch the workers until ``stop`` is set (0) or the service fails (1, ``failure`` says why)."""
-        while not stop.is_set() and self.failure is None:
+        """Watch the workers until ``stop`` is set (0), the service fails (1, ``failure`` says why) or
+        another one takes its namespace over (DISPLACED, ``displaced`` says so)."""
+        while not stop.is_set() and self.failure is None and self.displaced is None:
             due = [w.restart_at for w in self.workers.values() if w.restart_at is not None]
             wait = 1.0 if not due else min(1.0, max(0.05, min(due) - time.monotonic()))
             try:
@@ -378,7 +389,7 @@ class Supervisor:
         if self.failure is not None:
             self.say(logging.CRITICAL, f"{self.failure}; stopping the service")
             return 1
-        return 0
+        return DISPLACED if self.displaced is not None else 0
 
     # -- stop ------------------------------------------------------------------------------------
     def _stop_worker(self, w: _Worker) -> None:

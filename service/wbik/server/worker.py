@@ -11,6 +11,8 @@ closing its end tells the worker to stop. The worker answers with JSON lines:
 * ``{"event": "failed", "error": ..., "kind": ..., "reason": ..., "traceback": ...}`` when it could
   not start (then it exits with code 2; ``kind`` is the exception's type, e.g. ``ZError``);
 * ``{"event": "fault", "error": ..., "traceback": ...}`` when its loop died or stalled (exit 3);
+* ``{"event": "displaced", "by": instance, ...}`` when another service took its namespace over
+  (``wbik serve --take-over``, :mod:`.ownership`): its loop stopped at once (exit 4);
 * ``{"event": "stats", ...}`` after a clean stop (exit 0).
 
 ``LOG_FD`` is a pipe into the log's writer process (``LogSender``); the worker's warnings and
@@ -43,6 +45,7 @@ import traceback
 from dataclasses import dataclass, field
 from typing import Any
 
+from . import ownership
 from .cpu_latency import CpuLatency
 from .placement import Placement, pin_process, raise_priority
 from .private_link import PrivateLink
@@ -76,6 +79,7 @@ class WorkerConfig:
     zenoh_log: bool = False                    # start Zenoh's own logger (``--acl-audit``: fd 1 is the audit file)
     placement: Placement = field(default_factory=Placement)  # CPUs of the process, real-time priority of its loop
     cpu_latency_us: int | None = None          # the CPU wake-up latency asked while busy (cpu_latency.py); None: none
+    take_over: bool = False                    # the solve worker: take the namespace over from a live service
 
 
 # -- the control socket ------------------------------------------------------------------------
@@ -121,6 +125,9 @@ class Worker:
         self.session = None
         self.part = None                   # the IKService or StreamService
         self.cpu_latency: CpuLatency | None = None
+        self.displaced_by: str | None = None  # the instance that took the namespace over
+        self._ownership: list = []         # the take-over token (if any) and the watch on others' take-overs
+        self._closer: threading.Thread | None = None  # stops the stream's loop at once when displaced
 
     # -- messages to the supervisor ------------------------------------------------------------
     def send(self, event: str, **info) -> None:
@@ -138,6 +145,16 @@ class Worker:
         except OSError:
             pass
         self.stop.set()  # EOF: the supervisor asks us to stop (or died)
+
+    def on_displaced(self, other: str) -> None:
+        """Another service took the namespace over (called on Zenoh's thread): the loop stops at once."""
+        if self.displaced_by is None:
+            self.displaced_by = other
+            if self.part is not None and self.config.role == "stream":
+                # off Zenoh's thread (close undeclares): the loop sees its stop flag within a tick
+                self._closer = threading.Thread(target=self.part.close, name="wbik-worker-displaced", daemon=True)
+                self._closer.start()
+            self.stop.set()
 
     def on_fault(self, text: str) -> None:
         """The loop died (called on its thread): the main thread reports it and exits."""
@@ -172,6 +189,7 @@ class Worker:
 
             conf = c.link.router_config(c.zenoh, c.namespace)[0] if c.link is not None else c.zenoh.to_config()
             self.session = zenoh.open(conf)
+            self._own_namespace()
             self.part = IKService(self.session, robot, self.mcap, instance=c.instance,
                                   namespace=c.namespace, workspace=c.workspace,
                                   busy_poll_s=c.busy_poll_s, on_fault=self.on_fault, cpu_latency=self.cpu_latency)
@@ -187,6 +205,7 @@ class Worker:
                 conf = c.zenoh.to_config()
                 conf.insert_json5("listen/endpoints", "[]")
             self.session = zenoh.open(conf)
+            self._ownership.append(ownership.watch(self.session, c.namespace, c.instance, self.on_displaced))
             self.part = StreamService(self.session, robot, self.mcap, namespace=c.namespace,
                                       options=c.stream, instance=c.instance, on_fault=self.on_fault,
                                       cpu_latency=self.cpu_latency)
@@ -194,6 +213,35 @@ class Worker:
             raise_priority(self.part.loop_thread.native_id, c.placement.priority, "the walking loop")
             return {"key": self.part.key_joints}
         raise ValueError(f"unknown worker role {c.role!r}")
+
+    def _own_namespace(self) -> None:
+        """The solve worker, before its token: no other live service on the namespace, or it gave way
+        (``take_over``); then the watch for a later take-over by another one. OwnerConflict otherwise."""
+        import zenoh
+
+        c = self.config
+        joins = bool(c.zenoh.connect) or c.zenoh.mode != "router"  # else: its own router, which the others join
+        asker = self.session
+        if c.zenoh.mode == "peer":
+            # A peer joined to a router neither sees the liveliness tokens of the other peers on it nor
+            # shows them its own; a client session on the same routers does both.
+            conf = c.zenoh.to_config()
+            conf.insert_json5("mode", '"client"')
+            conf.insert_json5("listen/endpoints", "[]")
+            asker = zenoh.open(conf)
+        try:
+            token = ownership.claim(asker, c.namespace, c.instance, c.take_over, joins=joins)
+        except BaseException:
+            if asker is not self.session:
+                asker.close()
+            raise
+        if token is not None:
+            self._ownership.append(token)
+            if asker is not self.session:
+                self._ownership.append(asker)  # holds the token: closed with the worker
+        elif asker is not self.session:
+            asker.close()
+        self._ownership.append(ownership.watch(self.session, c.namespace, c.instance, self.on_displaced))
 
     def counters(self) -> dict:
         p = self.part
@@ -213,6 +261,8 @@ class Worker:
         return p.stalled(STALL_S) if self.config.role == "stream" and p is not None else None
 
     def close(self, timeout: float = 10.0) -> None:
+        if self._closer is not None:
+            self._closer.join(timeout)
         if self.part is not None:
             try:
                 self.part.close()
@@ -220,6 +270,11 @@ class Worker:
                 log.exception("stopping the %s worker", self.config.role)
         if self.cpu_latency is not None:
             self.cpu_latency.close()
+        for handle in self._ownership:  # tokens, subscribers, and the session that holds a take-over token
+            try:
+                handle.close() if isinstance(handle, type(self.session)) else handle.undeclare()
+            except Exception:
+                pass
         if self.session is not None:
             try:
                 self.session.close()
@@ -248,6 +303,10 @@ class Worker:
                 self.fault = (f"stalled: {why}", stack)
                 break
             self.send("heartbeat", **self.counters())
+        if self.displaced_by is not None:
+            self.close(2.0)
+            self.send("displaced", by=self.displaced_by, **self.counters())
+            return 4
         if self.fault is not None:
             reason, tb = self.fault
             self.send("fault", error=reason, traceback=tb, **self.counters())

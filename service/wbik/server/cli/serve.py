@@ -50,6 +50,9 @@ def service_args(p: argparse.ArgumentParser) -> None:
 
 
 def supervision_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--take-over", action="store_true",
+                   help="another wbik service is live on this namespace: make it stop (it exits with code 5) and serve "
+                        "in its place; without this flag wbik serve refuses to start (exit 2): one owner per robot")
     p.add_argument("--max-restarts", type=int, default=5, metavar="N",
                    help="restart a failed worker process (solve, stream) at most N times a minute before stopping the "
                         "service with exit code 1 (default 5; 0: stop at the first failure)")
@@ -410,7 +413,7 @@ def check_robot(name: str):
 def cmd_serve(args) -> int:
     from wbik.server.app import AppOptions
     from wbik.server.placement import describe
-    from wbik.server.supervisor import ServiceFailed, Supervisor
+    from wbik.server.supervisor import DISPLACED, ServiceFailed, Supervisor
     from wbik.server.zenoh_config import ZenohOptions
 
     from wbik_client import protocol
@@ -447,7 +450,8 @@ def cmd_serve(args) -> int:
     latency_us, latency_note = cpu_latency_option(args)
     opts = AppOptions(robot=args.robot, namespace=args.namespace, zenoh=zenoh_opts, cpu_latency_us=latency_us,
                       log_dir=None if args.no_log else args.log_dir, log_path=args.log,
-                      max_restarts=args.max_restarts, **busy_poll_options(args), **placement_options(args),
+                      max_restarts=args.max_restarts, take_over=args.take_over, **busy_poll_options(args),
+                      **placement_options(args),
                       **log_options(args), **stream, **safety)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -489,6 +493,8 @@ def cmd_serve(args) -> int:
         code = sup.run(stop)
     finally:
         sup.close()
+    if code == DISPLACED:
+        raise CliError(f"{sup.displaced}; log {sup.log_path or 'off'} finished", Exit.DISPLACED)
     if code:
         raise CliError(f"{sup.failure}; the service stopped. Log {sup.log_path or 'off'} finished", Exit.NOT_MET)
     n = sup.requests()
@@ -503,6 +509,8 @@ def start_error(exc, zenoh_opts, log_where: str) -> CliError:
     if isinstance(exc, OSError):
         return CliError(f"cannot write the log at {exc.filename or log_where}: {exc.strerror or exc}")
     reason = first_line(RuntimeError(exc.reason) if exc.reason else exc)
+    if exc.kind == "OwnerConflict":  # another service is live on the namespace (ownership.py)
+        return CliError(reason)
     if exc.kind == "ZError":
         if "os error 98" in reason or "Address already in use" in reason:
             where = ", ".join(zenoh_opts.listen_endpoints()) or "its endpoint"
