@@ -2,6 +2,9 @@
 logs — a service log and a log recovered after SIGKILL — and protobufjs decodes every message with
 the schema embedded in the file; the results must equal what the Python side wrote and reads.
 
+``/robot_description`` is a ROS 2 ``std_msgs/msg/String`` channel (CDR) beside the protobuf ones:
+it is decoded with @foxglove/rosmsg2-serialization, as Foxglove's URDF layer reads a topic source.
+
 Node is part of the test machine (see the Makefile, which runs ``npm ci`` in tests/ts): without it
 this test fails rather than skips.
 """
@@ -68,7 +71,8 @@ def check_same(path: Path) -> dict:
         counts[m.topic] = counts.get(m.topic, 0) + 1
     assert {t: c["count"] for t, c in js["channels"].items()} == counts
     assert {t: c["schema"] for t, c in js["channels"].items()} == py.channels
-    assert all(c["encoding"] == "protobuf" for c in js["channels"].values())
+    assert {t: c["encoding"] for t, c in js["channels"].items() if c["encoding"] != "protobuf"} == {
+        "/robot_description": "cdr"}  # the one ROS 2 channel
     decoded = list(decode_all(py))
     reqs = [(m, d) for m, d in decoded if m.schema == "wbik.v1.SolveRequest"]
     reps = [d for m, d in decoded if m.schema == "wbik.v1.SolveReply"]
@@ -96,6 +100,11 @@ def test_typescript_reader_agrees_on_a_service_log(service_log):
     assert len(js["requests"]) == 11 and len(js["replies"]) == 10 and len(js["errors"]) == 1
     assert len(js["tf"]) == 10
     assert js["robotDescriptionLength"] == len(ROBOT.urdf_path.read_text())
+    # decoded by @foxglove/rosmsg2-serialization as Foxglove does, under a schema name its URDF layer
+    # accepts for a topic source (Lichtblick's URDF_TOPIC_SCHEMAS: std_msgs/String, std_msgs/msg/String)
+    desc = js["robotDescription"]
+    assert desc["schema"] in ("std_msgs/String", "std_msgs/msg/String") and desc["encoding"] == "cdr"
+    assert desc["data"] == ROBOT.urdf_path.read_text()
     assert js["metadata"]["wbik"]["robot"] == "go1"
 
 

@@ -10,6 +10,7 @@ from mcap_protobuf.decoder import DecoderFactory
 
 from wbik.core import Configuration, load_robot
 from wbik.server.app import AppOptions, ServiceApp
+from wbik.server.mcaplog.ros2 import URDF_TOPIC_SCHEMAS, RosStringDecoderFactory
 from wbik.server.mcaplog.visuals import TfEncoder, link_tree
 from wbik.server.zenoh_config import ZenohOptions
 
@@ -40,7 +41,7 @@ def logged(router, tmp_path):
     finally:
         app.close()
     with open(path, "rb") as f:
-        r = make_reader(f, decoder_factories=[DecoderFactory()])
+        r = make_reader(f, decoder_factories=[DecoderFactory(), RosStringDecoderFactory()])
         by_topic: dict[str, list] = {}
         schemas = {}
         for schema, channel, message, decoded in r.iter_decoded_messages():
@@ -68,7 +69,7 @@ def test_channels_use_foxglove_schemas(logged):
     assert schemas["/joint_states"] == "foxglove.JointStates"
     assert schemas["/wbik/go1/targets/feet"] == "foxglove.PosesInFrame"
     assert schemas["/wbik/go1/scene"] == "foxglove.SceneUpdate"
-    assert schemas["/robot_description"] == "wbik.v1.RobotDescription"
+    assert schemas["/robot_description"] in URDF_TOPIC_SCHEMAS  # what a URDF layer's topic source lists
     for topic in ("/tf", "/joint_states", "/wbik/go1/targets/feet", "/wbik/go1/scene"):
         assert len(by_topic[topic]) == 6, topic
 
@@ -76,7 +77,7 @@ def test_channels_use_foxglove_schemas(logged):
 def test_robot_description_is_the_urdf(logged):
     _, by_topic, _ = logged
     [(msg, desc)] = by_topic["/robot_description"]
-    assert desc.data == ROBOT.urdf_path.read_text() and desc.robot == "go1"
+    assert desc.data == ROBOT.urdf_path.read_text()
     assert msg.log_time <= by_topic["/wbik/go1/solve/request"][0][0].log_time  # there before the first request
 
 

@@ -98,7 +98,7 @@ def test_serve_records_refusals(tmp_path):
     with open(log, "rb") as f:
         seqs = {
             m.sequence
-            for _, ch, _, m in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages()
-            if ch.topic.endswith("/cmd/base")
+            for _, ch, _, m in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages(
+                topics=["/wbik/go1/cmd/base"])
         }
     assert seqs == {42}, seqs

@@ -179,8 +179,8 @@ def test_roles_solve_commands_and_outputs(secure_router, secure_service, pki):
     with open(log_path, "rb") as f:
         cmd_seqs = [
             m.sequence
-            for _, ch, _, m in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages()
-            if ch.topic.endswith("/cmd/base") or ch.topic.endswith("/cmd/feet")
+            for _, ch, _, m in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages(
+                topics=["/wbik/go1/cmd/base", "/wbik/go1/cmd/feet"])
         ]
     assert cmd_seqs and set(cmd_seqs) == {7}, f"the log holds commands from refused clients: {set(cmd_seqs)}"
 

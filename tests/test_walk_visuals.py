@@ -342,3 +342,53 @@ def test_running_mean_ignores_gaps():
     m = running_mean(t, v, 0.1)
     assert np.isnan(m[40:60]).all() and np.allclose(m[:30], 1.0) and np.allclose(m[90:], 3.0)
     assert 1.0 < m[78, 0] < 3.0
+
+
+def test_the_foxglove_layout_opens_a_walk_log_with_both_robots_targets_and_plots(closed_log):
+    """docs/foxglove-layout.json refers only to what a walk's log holds: two URDF layers whose topic
+    source is a channel of a type Foxglove's URDF layer lists (std_msgs/msg/String), with the frame
+    prefixes the log's /tf has; the targets and the scene; plot paths that are fields of the
+    logged messages."""
+    import json
+
+    from helpers import ROOT
+    from wbik.server.mcaplog.reading import decoder_for
+    from wbik.server.mcaplog.ros2 import URDF_TOPIC_SCHEMAS
+
+    layout = json.loads((ROOT / "docs" / "foxglove-layout.json").read_text())
+    panels = layout["configById"]
+    contents = read_log(closed_log)
+    (three_d,) = [v for k, v in panels.items() if k.startswith("3D!")]
+    urdfs = [v for v in three_d["layers"].values() if v["layerId"] == "foxglove.Urdf"]
+    assert sorted(u["framePrefix"] for u in urdfs) == ["measured/", "plan/"]
+    frames = {t.child_frame_id for m, d in decode_all(contents) if m.topic == "/tf" for t in d.transforms}
+    for u in urdfs:
+        assert u["sourceType"] == "topic" and contents.channels[u["topic"]] in URDF_TOPIC_SCHEMAS
+        assert any(f.startswith(u["framePrefix"]) for f in frames), u["framePrefix"]
+    assert three_d["followTf"] == "world"
+    for topic in three_d["topics"]:
+        assert topic in contents.channels, topic
+    # the walk's foot targets: one sphere per foot at the target of the state it was drawn from
+    decoded = list(decode_all(contents))
+    targets = [d for m, d in decoded if m.topic == "/wbik/go1/walk/targets"]
+    states = {m.log_time: d for m, d in decoded if m.topic == "/wbik/go1/state"}
+    drawn = [(m.log_time, d) for m, d in decoded if m.topic == "/wbik/go1/walk/targets"]
+    assert len(targets) > 50
+    for t, update in drawn[::25]:
+        (entity,) = update.entities
+        assert entity.frame_id == "world"
+        st = states[t]
+        assert [(s.pose.position.x, s.pose.position.z) for s in entity.spheres] == [
+            (f.target.x, f.target.z) for f in st.feet]
+    paths = [p["value"] for v in panels.values() for p in v.get("paths", [])]
+    assert len(paths) >= 5
+    for path in paths:
+        topic, _, fields = path.partition(".")
+        cls = decoder_for(contents.channels[topic], contents.schemas[contents.channels[topic]])
+        descriptor = cls.DESCRIPTOR
+        for name in fields.split("."):
+            field = descriptor.fields_by_name[name]  # KeyError: no such field
+            descriptor = field.message_type
+        assert descriptor is None, path  # a number, not a message
+    (log_panel,) = [v for k, v in panels.items() if k.startswith("Log!")]
+    assert log_panel["topicToRender"] in contents.channels

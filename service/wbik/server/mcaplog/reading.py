@@ -16,11 +16,13 @@ from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
+from .ros2 import URDF_TOPIC_SCHEMAS, decode_cdr_string
+
 
 @dataclass
 class LogMessage:
     topic: str
-    schema: str            # protobuf full name, e.g. "wbik.v1.SolveRequest"
+    schema: str            # protobuf full name, e.g. "wbik.v1.SolveRequest" (or "std_msgs/msg/String")
     log_time: int          # ns
     publish_time: int      # ns
     sequence: int
@@ -64,8 +66,17 @@ def read_log(path: str | Path) -> LogContents:
     return out
 
 
+class _RosStringClass:
+    """``FromString`` for the log's one ROS 2 schema, ``std_msgs/msg/String`` in CDR (ros2.py)."""
+
+    FromString = staticmethod(decode_cdr_string)
+
+
 def decoder_for(schema_name: str, fds_bytes: bytes) -> Any:
-    """The message class for ``schema_name`` built from its embedded FileDescriptorSet."""
+    """The message class for ``schema_name`` built from its embedded FileDescriptorSet (for
+    ``std_msgs/msg/String``, the ROS 2 channel beside them, a decoder of its CDR)."""
+    if schema_name in URDF_TOPIC_SCHEMAS:
+        return _RosStringClass
     fds = descriptor_pb2.FileDescriptorSet.FromString(fds_bytes)
     pool = descriptor_pool.DescriptorPool()
     for fd in fds.file:

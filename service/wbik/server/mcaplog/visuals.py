@@ -16,8 +16,10 @@ published protobuf schemas — at the reply's log time:
   reply's residual for that foot is within tolerance, red otherwise), a box at the base target, a
   line skeleton joining the link origins (visible even without the URDF's meshes) and a status text.
 
-and, once at the start of every file (latched), ``/robot_description`` (``wbik.v1.RobotDescription``,
-whose ``data`` string holds the URDF: the topic and field Foxglove's 3D panel loads a URDF from).
+and, once at the start of every file (latched), ``/robot_description``: the URDF as a ROS 2
+``std_msgs/msg/String`` (CDR, :mod:`.ros2`), the topic and type a 3D panel's URDF layer takes a
+topic source from (Foxglove's and Lichtblick's accept ``std_msgs/String`` or ``std_msgs/msg/String``
+only). The robot's name and the URDF's path are in the file's ``wbik`` metadata.
 
 ``max_rate`` (Hz) thins the visuals in log time (0: every reply); requests and replies themselves
 are always logged in full.
@@ -58,10 +60,11 @@ from google.protobuf.internal.encoder import _VarintBytes
 from google.protobuf.timestamp_pb2 import Timestamp
 
 from wbik.core import Configuration, Robot
-from wbik.v1 import log_pb2, solve_pb2
+from wbik.v1 import solve_pb2
 
 from wbik_client import protocol
 
+from .ros2 import ROS2_STRING, cdr_string
 from .walk_visuals import DEFAULT_RATE as WALK_RATE, WALK_CLASSES, WalkVisuals
 from .writer import PolledQueue
 
@@ -207,9 +210,8 @@ class VisualChannels:
         self._thread = threading.Thread(target=self._run, name="wbik-mcap-visuals", daemon=True)
         self._thread.start()
         urdf = robot.urdf_path.read_text() if robot.urdf_path and robot.urdf_path.is_file() else ""
-        desc = log_pb2.RobotDescription(data=urdf, robot=robot.name, urdf_path=str(robot.urdf_path))
         # stamped description_ns, by default now
-        mcap.latch(TOPIC_DESCRIPTION, log_pb2.RobotDescription, desc.SerializeToString(), description_ns)
+        mcap.latch(TOPIC_DESCRIPTION, ROS2_STRING, cdr_string(urdf), description_ns)
         mcap.add_observer(self)
 
     def counters(self) -> dict[str, int]:

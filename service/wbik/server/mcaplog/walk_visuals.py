@@ -23,7 +23,9 @@ message (``foxglove.JointStates``) holding both robots' joints, named ``plan/<jo
 the setpoint's velocity, the feedforward torque as effort when sent) and ``measured/<joint>``
 (position, and the measured velocity and torque when measured). In Foxglove's 3D panel, a URDF
 layer from the topic ``/robot_description`` with frame prefix ``plan/`` draws the plan, another
-with ``measured/`` the measured robot. Open loop: the plan alone.
+with ``measured/`` the measured robot (docs/foxglove-layout.json has both). Open loop: the plan
+alone. With them, ``/wbik/<ns>/walk/targets`` (``foxglove.SceneUpdate``, frame ``world``): a sphere
+at each foot's target (``FootState.target``), green in stance, orange in swing.
 """
 
 from __future__ import annotations
@@ -38,6 +40,7 @@ import pinocchio as pin
 from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from foxglove_schemas_protobuf.JointState_pb2 import JointState
 from foxglove_schemas_protobuf.JointStates_pb2 import JointStates
+from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from google.protobuf.timestamp_pb2 import Timestamp
 
 from wbik.core import Robot
@@ -51,6 +54,25 @@ _RECENT = 16  # measurements kept on the writer thread to pick the newest at or 
 
 #: (state bytes, setpoint bytes or None, measurement bytes or None): one update, handed to the visuals thread
 WalkItem = tuple[bytes, bytes | None, bytes | None]
+
+
+_STANCE = {"r": 0.15, "g": 0.8, "b": 0.3, "a": 0.9}
+_SWING = {"r": 1.0, "g": 0.55, "b": 0.1, "a": 0.9}
+
+
+def _targets(state: stream_pb2.RobotState, stamp: Timestamp) -> bytes:
+    """The feet's targets of one state as one SceneUpdate entity of spheres (world frame)."""
+    update = SceneUpdate()
+    e = update.entities.add(id="walk/targets", frame_id="world")
+    e.timestamp.CopyFrom(stamp)
+    for f in state.feet:
+        s = e.spheres.add()
+        s.pose.position.x, s.pose.position.y, s.pose.position.z = f.target.x, f.target.y, f.target.z
+        s.pose.orientation.w = 1.0
+        s.size.x = s.size.y = s.size.z = 0.035
+        for k, v in (_STANCE if f.contact else _SWING).items():
+            setattr(s.color, k, v)
+    return update.SerializeToString()
 
 
 def _position(v: common_pb2.Vec3) -> np.ndarray:
@@ -82,6 +104,7 @@ class WalkVisuals:
         self._log = log
         self._topic_tf, self._topic_joints = topic_tf, topic_joints
         self._t_joints, self._t_state, self._t_measured = f"{prefix}/joints", f"{prefix}/state", f"{prefix}/measured"
+        self._t_targets = f"{prefix}/walk/targets"
         self._tf = {PLAN: tf_encoder(PLAN), MEASURED: tf_encoder(MEASURED)}
         self._data = robot.model.createData()
         self._index = {n: i for i, n in enumerate(robot.joint_names)}
@@ -185,6 +208,7 @@ class WalkVisuals:
                 self.measured_published += 1
         self._log(self._topic_tf, FrameTransforms, b"".join(tf), t)
         self._log(self._topic_joints, JointStates, JointStates(timestamp=stamp, joints=joints).SerializeToString(), t)
+        self._log(self._t_targets, SceneUpdate, _targets(state, stamp), t)
         self.published += 1
 
     def counters(self) -> dict[str, int]:

@@ -41,6 +41,8 @@ from typing import Any, Protocol
 from mcap.writer import CompressionType, Writer
 from mcap_protobuf.schema import build_file_descriptor_set
 
+from .ros2 import RosSchema
+
 log = logging.getLogger("wbik.log")
 
 _STOP = object()
@@ -316,6 +318,15 @@ class McapLog(QueuedTap):
 
     def _channel(self, topic: str, message_class: Any) -> int:
         cid = self._channels.get(topic)
+        if cid is None and isinstance(message_class, RosSchema):  # a ROS 2 channel (ros2.py): cdr, not protobuf
+            sid = self._schemas.get(message_class.name)
+            if sid is None:
+                sid = self._writer.register_schema(name=message_class.name, encoding=message_class.encoding,
+                                                   data=message_class.definition.encode())
+                self._schemas[message_class.name] = sid
+            cid = self._writer.register_channel(topic=topic, message_encoding=message_class.message_encoding,
+                                                schema_id=sid)
+            self._channels[topic] = cid
         if cid is None:
             name = message_class.DESCRIPTOR.full_name
             sid = self._schemas.get(name)
