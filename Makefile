@@ -6,7 +6,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 PROTOS := $(wildcard schemas/wbik/v1/*.proto)
 
-.PHONY: demo test lint bench proto clean-venv serve
+.PHONY: demo test lint bench proto clean-venv serve images
 
 $(STAMP): requirements.lock pyproject.toml $(wildcard service/wbik/core/kernel/*.[ch])
 	@$(PYTHON) -c 'import sys; assert sys.version_info[:2] == (3, 11), "wbik needs Python 3.11, found " + sys.version' 
@@ -41,6 +41,11 @@ bench: $(STAMP)
 
 serve: $(STAMP)
 	$(VENV)/bin/wbik serve
+
+# The README's pictures in docs/images/: the Go1 trotting, rendered by MuJoCo offscreen (EGL, e.g. Debian's
+# libegl-mesa0), and `wbik plot` of a closed-loop walk (serve, sim and walk as processes on a free loopback port).
+images: $(STAMP)
+	MUJOCO_GL=egl $(PY) docs/images/render.py
 
 # Regenerate the Python message code from schemas/ (a test fails when it is stale).
 proto: $(STAMP)

@@ -9,6 +9,7 @@ from __future__ import annotations
 import re
 import signal
 import subprocess
+from pathlib import Path
 
 import pytest
 
@@ -86,3 +87,18 @@ def test_a_humanoid_says_it_stands_and_a_walk_it_refuses_is_a_mistake_with_the_s
         serve.send_signal(signal.SIGTERM)
         out, _ = serve.communicate(timeout=30)
     assert "wbik: stopped after 1 request; log off finished" in out, out
+
+
+def test_the_readmes_pictures_exist_and_make_images_regenerates_them():
+    from helpers import README, ROOT
+
+    pictures = re.findall(r"!\[[^\]]+\]\((docs/images/[^)]+\.png)\)", README.read_text())
+    assert "docs/images/walk.png" in pictures and any("plot-" in p for p in pictures)
+    for p in pictures:
+        data = (ROOT / p).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 20_000, p
+    make = (ROOT / "Makefile").read_text()
+    target = make[make.index("\nimages:"):].split("\n\n")[0]
+    assert "docs/images/render.py" in target and "MUJOCO_GL=egl" in target
+    script = (ROOT / "docs" / "images" / "render.py").read_text()
+    assert all(Path(p).name in script for p in pictures)
