@@ -114,7 +114,7 @@ def test_sigkill_mid_stream_then_restart_recovers_and_serves(tmp_path):
     with open(first, "rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
         meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
-        seqs = [m.sequence for _, ch, _, m in reader.iter_decoded_messages() if ch.topic.endswith("/cmd/base")]
+        seqs = [m.sequence for _, ch, _, m in reader.iter_decoded_messages(topics=["/wbik/go1/cmd/base"])]
     assert "wbik.recovery" in meta
     assert seqs == list(range(1, sent_before_kill + 1)), f"commands lost or reordered in the recovered log: {seqs[-5:]}"
 

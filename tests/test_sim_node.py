@@ -196,7 +196,7 @@ def test_wbik_sim_command_in_lockstep_until_its_duration(router):
 def test_mistakes_are_one_line_and_exit_2(argv, message, capsys):
     assert wbik_main(["sim", "--view", "none", *argv]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith("error:") and message in err[0]
+    assert len(err) == 1 and err[0].startswith("wbik sim: error:") and message in err[0]
 
 
 def test_no_router_is_one_line_and_exit_3(capsys):

@@ -20,7 +20,6 @@ tokens, and ``wbik serve`` ends with one line and exit code 5.
 
 from __future__ import annotations
 
-import logging
 import time
 
 import zenoh
@@ -32,11 +31,12 @@ QUERY_S = 1.0            # a liveliness query's timeout (the routers answer at o
 REACH_S = 5.0            # how long a service joining routers waits for one before it asks
 
 
-log = logging.getLogger("wbik.ownership")
-
-
 class OwnerConflict(RuntimeError):
     """Another service is live on the namespace (and was not, or could not be, taken over)."""
+
+
+class Unchecked(RuntimeError):
+    """No router was reached to ask whether another service is live on the namespace."""
 
 
 def live_instances(session: zenoh.Session, ns: str, own: str) -> set[str]:
@@ -69,12 +69,10 @@ def claim(session: zenoh.Session, ns: str, instance: str, take_over: bool, wait_
     """Make ``instance`` the only service on ``ns`` (see the module's docstring); returns the take-over
     token to hold for the service's life (None when nobody had to give way), or raises OwnerConflict.
     ``joins``: the session joins routers (``--connect``): they are waited for (``REACH_S``) before
-    asking, since the others are there; a service that reaches none by then is not checked (it says
-    so in a warning)."""
+    asking, since the others are there; when none is reached by then, :class:`Unchecked` (the
+    service may start, and says that it could not check)."""
     if joins and not reached(session):
-        log.warning("no router reached within %g s: whether another service is live on %s is not checked",
-                    REACH_S, protocol.namespace(ns))
-        return None
+        raise Unchecked(f"no router reached within {REACH_S:g} s")
     others = live_instances(session, ns, instance)
     if not others:
         return None

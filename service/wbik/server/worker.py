@@ -128,6 +128,7 @@ class Worker:
         self.displaced_by: str | None = None  # the instance that took the namespace over
         self._ownership: list = []         # the take-over token (if any) and the watch on others' take-overs
         self._closer: threading.Thread | None = None  # stops the stream's loop at once when displaced
+        self.owner_checked = True          # False: no router was reached to ask for another live service
 
     # -- messages to the supervisor ------------------------------------------------------------
     def send(self, event: str, **info) -> None:
@@ -194,7 +195,8 @@ class Worker:
                                   namespace=c.namespace, workspace=c.workspace,
                                   busy_poll_s=c.busy_poll_s, on_fault=self.on_fault, cpu_latency=self.cpu_latency)
             raise_priority(self.part.loop_thread.native_id, c.placement.priority, "the solve worker's thread")
-            return {"key": self.part.key_solve, "routers": len(list(self.session.info.routers_zid()))}
+            return {"key": self.part.key_solve, "routers": len(list(self.session.info.routers_zid())),
+                    "owner_checked": self.owner_checked}
         if c.role == "stream":
             from .stream import StreamService
 
@@ -228,9 +230,17 @@ class Worker:
             conf = c.zenoh.to_config()
             conf.insert_json5("mode", '"client"')
             conf.insert_json5("listen/endpoints", "[]")
-            asker = zenoh.open(conf)
+            try:
+                asker = zenoh.open(conf)
+            except zenoh.ZError:  # no router to join yet: the peer goes on retrying, unchecked
+                self.owner_checked = False
+                self._ownership.append(ownership.watch(self.session, c.namespace, c.instance, self.on_displaced))
+                return
+        token = None
         try:
             token = ownership.claim(asker, c.namespace, c.instance, c.take_over, joins=joins)
+        except ownership.Unchecked:
+            self.owner_checked = False
         except BaseException:
             if asker is not self.session:
                 asker.close()

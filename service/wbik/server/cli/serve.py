@@ -462,9 +462,11 @@ def cmd_serve(args) -> int:
     except (ServiceFailed, OSError) as exc:
         raise start_error(exc, zenoh_opts, args.log or args.log_dir) from None
     routers = int(sup.workers["solve"].info.get("routers", 0))
+    unchecked = ("; whether another service is live on its namespace could not be checked (no router reached)"
+                 if not sup.workers["solve"].info.get("owner_checked", True) else "")
     solve_where = describe(opts.solve_placement)
     print(f"wbik: serving {sup.key_solve} for {sup.robot.name} ({sup.robot.n_joints} joints); "
-          f"{describe_zenoh(zenoh_opts, routers)}; log {sup.log_path or 'off'}"
+          f"{describe_zenoh(zenoh_opts, routers)}{unchecked}; log {sup.log_path or 'off'}"
           + (f"; solve worker on {solve_where}" if solve_where else ""), flush=True)
     if not kernel.AVAILABLE:
         print(f"wbik: warning: {kernel.WHY_NOT}; the IK step takes its numpy path (the same answers to rounding, "
