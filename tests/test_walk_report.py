@@ -201,7 +201,8 @@ def test_ctrl_c_in_walk_stops_the_robot_prints_the_summary_and_exits_130(served)
         assert last.gait == "stand" and last.vx == last.vy == last.wz == 0.0
         # the stream acts on the stop, not on a command timeout: decelerating at once
         stop_seq = last.sequence
-        assert states.wait(lambda m: m.command_sequence == stop_seq and not m.command_timed_out, 2.0) is not None
+        assert wait_until(lambda: any(m.command_sequence == stop_seq and not m.command_timed_out
+                                      for m in states.snapshot()), 2.0)
         assert states.wait(lambda m: abs(m.base_velocity.x) < 0.01, 10.0) is not None
 
 
