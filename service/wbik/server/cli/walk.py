@@ -267,21 +267,31 @@ def script_from_args(args) -> list[Segment]:
     return scripted_walk(args.gait or "trot")
 
 
+RESUME_SETTLE_S = 0.5  # a resumed robot that is fallen again within this long could not stand up
+
+
 def resume(publisher: CommandPublisher, timeout: float, period: float = 0.02) -> stream_pb2.RobotState | None:
     """Send the explicit resume a fallen robot waits for (``BaseCommand.resume`` on a standing zero
-    command) at 1/``period`` Hz until a state says it is no longer fallen, at most ``timeout`` s;
-    that state, or None."""
+    command) at 1/``period`` Hz until states say it is no longer fallen for ``RESUME_SETTLE_S`` (a
+    robot resumed while it lies is declared fallen again at once), at most ``timeout`` s; the last
+    state then, or None."""
     deadline = time.monotonic() + timeout
+    up_since = None
     sent = 0
     while True:
-        publisher.send(BaseCommand(gait="stand"), resume=True)
-        sent += 1
-        time.sleep(period)
         state = publisher.latest()
-        if sent >= 3 and state is not None and state.mode != stream_pb2.LOOP_MODE_FALLEN:
+        fallen = state is None or state.mode == stream_pb2.LOOP_MODE_FALLEN
+        if fallen or sent < 3:
+            publisher.send(BaseCommand(gait="stand"), resume=True)
+            sent += 1
+            up_since = None
+        elif up_since is None:
+            up_since = time.monotonic()
+        elif time.monotonic() - up_since >= RESUME_SETTLE_S:
             return state
         if time.monotonic() >= deadline:
             return None
+        time.sleep(period)
 
 
 def progress_line(t: float, total: float, seg_index: int, n_segs: int, cmd: BaseCommand,
