@@ -222,10 +222,11 @@ def test_ctrl_c_in_feet_puts_the_feet_back_prints_where_they_got_and_exits_130(s
 
 
 @pytest.mark.slow
-def test_a_real_fall_is_exit_1_and_a_resume_while_lying_says_it_is_still_fallen(served):
+def test_a_real_fall_is_exit_1_with_the_loops_reason(served):
     """`wbik serve`, `wbik sim` pushing the trotting Go1 over (600 N sideways for 0.1 s) and `wbik walk`,
-    each its own process: the walk reports the fall with the loop's reason and exits 1; `wbik walk
-    --resume` while the robot lies on its side is told it fell again (exit 1), not "resumed"."""
+    each its own process: the walk reports the fall with the loop's reason and exits 1. (Whether a
+    resume then stands the robot up depends on how it lies: the states the resume test publishes
+    decide that one.)"""
     ep, _ = served
     sim = subprocess.Popen([WBIK, "sim", "--connect", ep, "--view", "none", "--no-cpu-latency",
                             "--push", "3,0,600,0,0.1"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
@@ -237,8 +238,6 @@ def test_a_real_fall_is_exit_1_and_a_resume_while_lying_says_it_is_still_fallen(
         reason = re.search(r"; the robot fell \((.+)\)$", walk.stdout.strip())
         assert reason and "(measured: closed loop, the estimate)" in walk.stdout, walk.stdout
         assert walk.stderr.count("\n") == 1 and f"the robot fell ({reason.group(1)})" in walk.stderr
-        again = wbik("walk", "--connect", ep, "--resume", "--wait", "3")
-        assert again.returncode == Exit.NOT_MET and "still says it fell" in again.stderr, again.stdout + again.stderr
     finally:
         sim.send_signal(signal.SIGINT)
         sim.communicate(timeout=30)
