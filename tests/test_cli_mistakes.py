@@ -57,6 +57,7 @@ def test_no_router_reachable_is_exit_3_in_one_line(tmp_path):
         "replay": ["replay", str(log), "--connect", dead],
         "feet": ["feet", "--connect", dead, "--foot", "FL_foot=0.25,0.13,0.08"],
         "info": ["info", "--remote", "--connect", dead],
+        "sim": ["sim", "--connect", dead, "--view", "none"],
     }
     for name, out in run_all(cases).items():
         assert out.returncode == 3, (name, out.stderr)
@@ -91,11 +92,26 @@ def test_mistakes_in_flags_and_files_are_exit_2_in_one_line(tmp_path):
                                "--log-max-duration must be a time in seconds >= 0 (0: never rotate), got -5.0"),
         "serve-bad-size": (["serve", "--log-max-size=-3M"], "--log-max-size must be a size > 0"),
         "serve-bad-queue": (["serve", "--log-queue", "0", "--no-log"], "--log-queue must be a message count > 0"),
+        # a log that cannot be created: the service never serves without it
+        "serve-log-unwritable": (["serve", "--log", "/proc/wbik-nope.mcap", "--listen", dead],
+                                 "cannot write the log at /proc/wbik-nope.mcap: No such file or directory"),
+        "serve-log-unwritable-in-process": (["serve", "--log", "/proc/wbik-nope.mcap", "--log-in-process",
+                                             "--listen", dead],
+                                            "cannot write the log at /proc/wbik-nope.mcap: No such file or directory"),
         "serve-bad-config": (["serve", "--config", str(tmp_path / "bad.toml")],
-                             "'log_dri' is not a flag of `wbik serve` (did you mean 'log-dir'?)"),
+                             "wbik serve: error: --config"),
+        "serve-bad-config-key": (["serve", "--config", str(tmp_path / "bad.toml")],
+                                 "'log_dri' is not a flag of `wbik serve` (did you mean 'log-dir'?)"),
+        "walk-bad-gait": (["walk", "--gait", "gallop", "--connect", dead], "wbik walk: error: --gait: unknown gait"),
+        "solve-missing-urdf": (["solve", "--robot", str(tmp_path / "nope.urdf"), "--connect", dead, *FEET],
+                               "wbik solve: error: --robot"),
         "walk-missing-script": (["walk", str(tmp_path / "walk.json"), "--connect", dead], "No such file"),
         "plot-missing-log": (["plot", str(tmp_path / "none.mcap")], "no such file"),
         "log-info-not-mcap": (["log", "info", str(tmp_path / "typo.json")], "is not an MCAP file"),
+        "sim-bad-terrain": (["sim", "--terrain", "lava:3", "--connect", dead], "wbik sim: error: unknown terrain"),
+        "sim-unknown-robot": (["sim", "--robot", "dog9000", "--connect", dead], "wbik sim: error: unknown robot"),
+        "sim-bad-push": (["sim", "--push", "1,2", "--connect", dead], "wbik sim: error: "),
+        "sim-fixed-base": (["sim", "--robot", "planar2", "--connect", dead], "wbik sim: error: robot 'planar2' has a"),
     }
     results = run_all({k: v[0] for k, v in cases.items()}, cwd=tmp_path)
     for name, (_, needle) in cases.items():
@@ -121,9 +137,14 @@ def test_an_error_reply_and_no_service_are_told_apart(router, service):
     one_line(bad, "ERROR_CODE_UNKNOWN_FRAME (feet[0].frame)")
     nobody = wbik("solve", "--connect", router, "--namespace", "nobody", *FEET, "--timeout", "1")
     assert nobody.returncode == 3
-    one_line(nobody, "no wbik service answered on 'wbik/nobody/solve' within 1 s")
+    # the query ends at once with no reply (nothing serves the key, or a policy refused it): said so, not "within 1 s"
+    one_line(nobody, "no wbik service answered on 'wbik/nobody/solve': the query ended after 0.")
     ok = wbik("solve", "--connect", router, *FEET, "--base", "0,0,0.26")
     assert ok.returncode == 0 and json.loads(ok.stdout)["status"] == "SOLVE_STATUS_CONVERGED", ok.stderr
+    # the robot given as the URDF path the service was started with: its namespace is the URDF's robot name
+    urdf = str(service.robot.urdf_path)
+    by_path = wbik("solve", "--connect", router, "--robot", urdf, *FEET, "--base", "0,0,0.26")
+    assert by_path.returncode == 0 and json.loads(by_path.stdout)["status"] == "SOLVE_STATUS_CONVERGED", by_path.stderr
 
 
 @pytest.mark.parametrize("argv", [["solve", "--timeout", "0"], ["walk", "--rate", "0"],

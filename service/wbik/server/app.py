@@ -64,6 +64,8 @@ class AppOptions:
     stream_placement: Placement = field(default_factory=Placement)
     # the CPU wake-up latency (µs) each worker asks of Linux while it is busy (cpu_latency.py); None: none asked
     cpu_latency_us: int | None = None
+    # wbik serve: take the namespace over from a live service on it (ownership.py); without: refuse to start
+    take_over: bool = False
 
 
 def _workspace(spec):
@@ -112,9 +114,8 @@ class ServiceApp:
                            "walk_rate": options.log_walk_visual_rate} if options.log_visuals else None
                 self.mcap = LogProcess(path, queue_size=options.log_queue_size,
                                        writer=writer, visuals=visuals, nice=options.log_nice)
-                if not self.mcap.wait_ready():
-                    log.error("the log writer process did not start: serving without a log (every message "
-                              "is counted as dropped)")
+                if not self.mcap.wait_ready():  # a service that promised a log never serves without it
+                    raise self.mcap.start_error or OSError("the log writer process did not start")
             else:
                 self.mcap = McapLog(path, **writer)
                 if options.log_visuals:

@@ -50,6 +50,9 @@ def service_args(p: argparse.ArgumentParser) -> None:
 
 
 def supervision_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--take-over", action="store_true",
+                   help="another wbik service is live on this namespace: make it stop (it exits with code 5) and serve "
+                        "in its place; without this flag wbik serve refuses to start (exit 2): one owner per robot")
     p.add_argument("--max-restarts", type=int, default=5, metavar="N",
                    help="restart a failed worker process (solve, stream) at most N times a minute before stopping the "
                         "service with exit code 1 (default 5; 0: stop at the first failure)")
@@ -238,7 +241,8 @@ def security_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--user", help="user name this service presents when it joins a secured router")
     g.add_argument("--password-file", metavar="FILE", help="file holding the password of --user")
     g.add_argument("--acl-audit", metavar="FILE",
-                   help="append Zenoh's access-control decisions (refusals included) to FILE")
+                   help="append Zenoh's access-control refusals (and its warnings and errors) to FILE; what it allows "
+                        "is not written")
     g.add_argument("--workspace", metavar="JSON",
                    help="per-foot workspace boxes; targets outside are refused (OUTSIDE_WORKSPACE)")
 
@@ -409,7 +413,7 @@ def check_robot(name: str):
 def cmd_serve(args) -> int:
     from wbik.server.app import AppOptions
     from wbik.server.placement import describe
-    from wbik.server.supervisor import ServiceFailed, Supervisor
+    from wbik.server.supervisor import DISPLACED, ServiceFailed, Supervisor
     from wbik.server.zenoh_config import ZenohOptions
 
     from wbik_client import protocol
@@ -446,7 +450,8 @@ def cmd_serve(args) -> int:
     latency_us, latency_note = cpu_latency_option(args)
     opts = AppOptions(robot=args.robot, namespace=args.namespace, zenoh=zenoh_opts, cpu_latency_us=latency_us,
                       log_dir=None if args.no_log else args.log_dir, log_path=args.log,
-                      max_restarts=args.max_restarts, **busy_poll_options(args), **placement_options(args),
+                      max_restarts=args.max_restarts, take_over=args.take_over, **busy_poll_options(args),
+                      **placement_options(args),
                       **log_options(args), **stream, **safety)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -457,9 +462,11 @@ def cmd_serve(args) -> int:
     except (ServiceFailed, OSError) as exc:
         raise start_error(exc, zenoh_opts, args.log or args.log_dir) from None
     routers = int(sup.workers["solve"].info.get("routers", 0))
+    unchecked = ("; whether another service is live on its namespace could not be checked (no router reached)"
+                 if not sup.workers["solve"].info.get("owner_checked", True) else "")
     solve_where = describe(opts.solve_placement)
     print(f"wbik: serving {sup.key_solve} for {sup.robot.name} ({sup.robot.n_joints} joints); "
-          f"{describe_zenoh(zenoh_opts, routers)}; log {sup.log_path or 'off'}"
+          f"{describe_zenoh(zenoh_opts, routers)}{unchecked}; log {sup.log_path or 'off'}"
           + (f"; solve worker on {solve_where}" if solve_where else ""), flush=True)
     if not kernel.AVAILABLE:
         print(f"wbik: warning: {kernel.WHY_NOT}; the IK step takes its numpy path (the same answers to rounding, "
@@ -470,8 +477,11 @@ def cmd_serve(args) -> int:
         ns, so = sup.namespace, opts.stream
         idle = f"idle at {so.idle_rate:g} Hz without subscribers" if so.idle_rate > 0 else "never idle"
         where = describe(opts.stream_placement)
+        # the gaits are for four feet: a robot with another number stands and balances (the walking controller's rule)
+        n_feet = len(sup.robot.feet)
+        gait = f"gait {so.gait}" if n_feet == 4 else f"stands and balances on its {n_feet} feet"
         print(f"wbik: walking stream {protocol.cmd_base(ns)} → {protocol.joints(ns)}, {protocol.state(ns)} at "
-              f"{so.rate:g} Hz (gait {so.gait}, terrain {so.terrain}); {idle}" + (f"; on {where}" if where else ""),
+              f"{so.rate:g} Hz ({gait}, terrain {so.terrain}); {idle}" + (f"; on {where}" if where else ""),
               flush=True)
     if latency_note:
         print(latency_note, flush=True)
@@ -482,9 +492,12 @@ def cmd_serve(args) -> int:
         code = sup.run(stop)
     finally:
         sup.close()
+    if code == DISPLACED:
+        raise CliError(f"{sup.displaced}; log {sup.log_path or 'off'} finished", Exit.DISPLACED)
     if code:
         raise CliError(f"{sup.failure}; the service stopped. Log {sup.log_path or 'off'} finished", Exit.NOT_MET)
-    print(f"wbik: stopped after {sup.requests()} requests; log {sup.log_path or 'off'} finished", flush=True)
+    n = sup.requests()
+    print(f"wbik: stopped after {n} request{'' if n == 1 else 's'}; log {sup.log_path or 'off'} finished", flush=True)
     return Exit.OK
 
 
@@ -495,6 +508,8 @@ def start_error(exc, zenoh_opts, log_where: str) -> CliError:
     if isinstance(exc, OSError):
         return CliError(f"cannot write the log at {exc.filename or log_where}: {exc.strerror or exc}")
     reason = first_line(RuntimeError(exc.reason) if exc.reason else exc)
+    if exc.kind == "OwnerConflict":  # another service is live on the namespace (ownership.py)
+        return CliError(reason)
     if exc.kind == "ZError":
         if "os error 98" in reason or "Address already in use" in reason:
             where = ", ".join(zenoh_opts.listen_endpoints()) or "its endpoint"
