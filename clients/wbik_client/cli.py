@@ -30,6 +30,9 @@ SERVER_COMMAND_MODULES: dict[str, str] = {name: f"wbik.server.cli.{name}" for na
 SERVER_COMMAND_MODULES["sim"] = "wbik.sim.cli"
 SERVER_COMMANDS: tuple[str, ...] = tuple(SERVER_COMMAND_MODULES)
 SERVER_EXTRA = "pip install 'wbik[server]'"
+# Commands that need neither the service's part nor only the client: `wbik ros2` needs rclpy (ROS 2) and says so
+# when it runs; registering it imports nothing of ROS.
+OPTIONAL_COMMAND_MODULES: dict[str, str] = {"ros2": "wbik.ros2.cli"}
 
 
 # -- wbik solve ----------------------------------------------------------------------------------
@@ -149,7 +152,7 @@ def command_of(argv: list[str]) -> str | None:
     for word in argv:
         if word in ("-v", "--verbose"):
             continue
-        if word in ("solve", *CLIENT_COMMANDS, *SERVER_COMMANDS):
+        if word in ("solve", *CLIENT_COMMANDS, *SERVER_COMMANDS, *OPTIONAL_COMMAND_MODULES):
             return word
         return None  # --help, a mistake: every command is registered, so that argparse lists them
     return None
@@ -170,6 +173,9 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
             importlib.import_module(f"wbik_client.{name}").add_parser(sub)
     if only is None or only in SERVER_COMMANDS:
         add_server_parsers(sub, only)
+    for name, module in OPTIONAL_COMMAND_MODULES.items():
+        if only in (None, name):
+            importlib.import_module(module).add_parser(sub)
     return p
 
 
