@@ -16,6 +16,9 @@ from wbik.server.zenoh_config import ZenohOptions
 
 from wbik_client import WbikClient
 
+# tests/ros2/ needs ROS 2 (rclpy): `make test` runs it apart, in .venv-ros2 (see the Makefile and its conftest.py)
+collect_ignore = ["ros2"]
+
 # The IK core's tests (service/wbik/core, no Zenoh): `make test` runs them a second time with the
 # compiled kernel switched off (WBIK_KERNEL=0 pytest -m core), so the numpy path is run as the core
 # too, not only compared with the kernel. A test of the kernel itself skips in that pass.

@@ -54,6 +54,24 @@ JOINT_STATES_OUT = Topic("joint_states", "sensor_msgs/msg/JointState", "out", "s
 RESUME = Topic("resume", "std_srvs/srv/Trigger", "service", "",
                "after a fall (diagnostics ERROR): stand again where the robot is (BaseCommand.resume)")
 
+# The QoS profiles by key: (reliability, durability, keep-last depth); wbik.ros2.qos makes rclpy profiles of them.
+QOS: dict[str, tuple[str, str, int]] = {
+    "command": ("reliable", "volatile", 10),        # ROS 2's default profile
+    "sensor": ("best effort", "volatile", 5),       # rclpy's qos_profile_sensor_data
+    "stream": ("reliable", "volatile", 10),
+    "latched": ("reliable", "transient local", 1),  # as robot_state_publisher's robot_description
+    "tf": ("reliable", "volatile", 100),            # as tf2's TransformBroadcaster
+}
+
+
+def qos_text(key: str) -> str:
+    """The profile ``key`` in words (the README's topic table), e.g. ``reliable, volatile, keep last 10``."""
+    if not key:
+        return ""
+    reliability, durability, depth = QOS[key]
+    return f"{reliability}, {durability}, keep last {depth}"
+
+
 TOPICS: tuple[Topic, ...] = (CMD_VEL, FOOT_TARGET, JOINT_STATES_IN, IMU, JOINT_COMMANDS, ODOM, TF,
                              ROBOT_DESCRIPTION, DIAGNOSTICS, JOINT_STATES_OUT, RESUME)
 
