@@ -27,13 +27,13 @@ import pytest
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"  # before any rclpy.init, for this process too
 os.environ.pop("ROS_LOCALHOST_ONLY", None)
 
-import rclpy  # noqa: E402
-import zenoh  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+import rclpy
+import zenoh
+from rclpy.executors import SingleThreadedExecutor
 
-from wbik.v1 import info_pb2  # noqa: E402
+from wbik.v1 import info_pb2
 
-from wbik_client import protocol as keyexprs  # noqa: E402
+from wbik_client import protocol as keyexprs
 
 ROOT = Path(__file__).resolve().parents[2]
 WBIK = ROOT / ".venv" / "bin" / "wbik"            # the service and the simulator

@@ -12,7 +12,6 @@ import time
 
 import pytest
 import zenoh
-from conftest import RosPeer, start_bridge, start_serve, wait_for, wait_info
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped, Twist
 from nav_msgs.msg import Odometry
@@ -21,6 +20,7 @@ from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
+from conftest import RosPeer, start_bridge, start_serve, wait_for, wait_info
 from wbik.ros2 import topics
 from wbik.v1 import stream_pb2
 

@@ -27,7 +27,7 @@ def _quat(axis, angle):
     return [*(a * math.sin(angle / 2)), math.cos(angle / 2)]
 
 
-unit_quats = st.builds(lambda v, a: _quat(v, a),
+unit_quats = st.builds(_quat,
                        st.lists(st.floats(-1, 1), min_size=3, max_size=3).filter(lambda v: np.linalg.norm(v) > 0.1),
                        st.floats(-math.pi, math.pi))
 
