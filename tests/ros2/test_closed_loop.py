@@ -1,0 +1,154 @@
+"""A ROS 2 robot closes wbik's loop through `wbik ros2` with no code of wbik's.
+
+The robot is `wbik sim` behind a ROS 2 driver written here in plain rclpy: the driver takes the
+setpoints from ``joint_commands`` (sensor_msgs/JointState) to the simulator's motors, and publishes the
+simulator's encoders as ``joint_states`` and its IMU as ``imu``, stamped with its own clock, as a driver
+does. wbik sees the robot only through ROS 2: the simulator runs in a namespace of its own, ``relay``.
+A teleop publishes ``cmd_vel`` at 20 Hz; the service must close its loop (RobotState.mode CLOSED) and the
+simulated robot must walk 1 m.
+
+The service's stream runs in real time; the simulator in lockstep, advancing by the time between two
+setpoints' stamps (what the controller itself advanced): on the 2 shared cores of CI, five processes at
+500 Hz in real time could not keep up (the simulator, falling behind the wall clock, walked −0.4 to 0.2 m
+in 15 s at a load average of 11), while the lockstep robot is exactly as far behind as its messages are.
+"""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+import zenoh
+from geometry_msgs.msg import Twist
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from sensor_msgs.msg import Imu, JointState
+
+from conftest import WBIK, Proc, RosPeer, start_bridge, start_serve, wait_for, wait_info
+from wbik.v1 import measurement_pb2, stream_pb2
+
+from wbik_client import protocol as keyexprs
+
+RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+SIM_NS = "relay"
+RATE = 250.0  # Hz of the stream (and the simulator): half the default, for a loaded 2-core machine
+# 1 m at 0.4 m/s takes 2.5 s and the start; a loaded machine slows the simulator (real time: it keeps up
+# with the wall clock only as far as the CPUs let it), so the teleop goes on until 1 m or this long
+WALK_FOR_AT_MOST_S = 15.0
+
+
+class RosDriver:
+    """The robot's ROS 2 driver: joint_commands → the simulator's joints; its measured → joint_states + imu."""
+
+    def __init__(self, peer: RosPeer, session: zenoh.Session):
+        self.peer, self.session = peer, session
+        self.tick = 0
+        self.t0_ns: int | None = None  # the driver's clock at the simulator's time 0
+        self.truth_x: list[float] = []
+        self.last_stamp_ns: int | None = None
+        # a lockstep simulator answers every setpoint: none may be dropped on the way
+        self.to_motors = session.declare_publisher(keyexprs.joints(SIM_NS),
+                                                   congestion_control=zenoh.CongestionControl.BLOCK)
+        self.pub_js = peer.node.create_publisher(JointState, "joint_states", qos_profile_sensor_data)
+        self.pub_imu = peer.node.create_publisher(Imu, "imu", qos_profile_sensor_data)
+        self.commands = peer.node.create_subscription(JointState, "joint_commands", self._on_command, RELIABLE)
+        self.sub = session.declare_subscriber(keyexprs.measured(SIM_NS), self._on_measured)
+
+    def _on_command(self, js: JointState) -> None:
+        self.tick += 1
+        stamp = js.header.stamp.sec * 1_000_000_000 + js.header.stamp.nanosec
+        dt = 0.0 if self.last_stamp_ns is None else min(max(stamp - self.last_stamp_ns, 0) * 1e-9, 0.1)
+        self.last_stamp_ns = stamp
+        sp = stream_pb2.JointSetpoints(tick=self.tick, joint_names=list(js.name), positions=list(js.position),
+                                       velocities=list(js.velocity), torques=list(js.effort), dt=dt)
+        self.to_motors.put(sp.SerializeToString())
+
+    def _on_measured(self, sample) -> None:
+        m = measurement_pb2.RobotMeasurement.FromString(sample.payload.to_bytes())
+        t_sim = m.stamp.seconds * 1_000_000_000 + m.stamp.nanos
+        if self.t0_ns is None:
+            self.t0_ns = time.time_ns() - t_sim
+        sec, nsec = divmod(self.t0_ns + t_sim, 1_000_000_000)
+        js = JointState(name=list(m.joint_names), position=list(m.joint_positions),
+                        velocity=list(m.joint_velocities), effort=list(m.joint_torques))
+        js.header.stamp.sec, js.header.stamp.nanosec = sec, nsec
+        js.header.frame_id = "base"
+        imu = Imu()
+        imu.header = js.header
+        o, g, a = m.imu.orientation, m.imu.angular_velocity, m.imu.linear_acceleration
+        imu.orientation.x, imu.orientation.y, imu.orientation.z, imu.orientation.w = o.x, o.y, o.z, o.w
+        imu.angular_velocity.x, imu.angular_velocity.y, imu.angular_velocity.z = g.x, g.y, g.z
+        imu.linear_acceleration.x, imu.linear_acceleration.y, imu.linear_acceleration.z = a.x, a.y, a.z
+        self.pub_imu.publish(imu)   # the IMU first: the measurement of these joints carries it
+        self.pub_js.publish(js)
+        self.truth_x.append(m.base_pose.position.x)  # the simulator's truth (--truth), for the test alone
+
+    def close(self) -> None:
+        self.sub.undeclare()
+        self.peer.node.destroy_subscription(self.commands)
+
+
+@pytest.fixture
+def robot_in_ros(env, tmp_path):
+    serve, ep = start_serve(env, tmp_path, "--rate", str(RATE))
+    procs = [serve]
+    try:
+        info = wait_info(ep, "go1")
+        sim = Proc([str(WBIK), "sim", "--namespace", SIM_NS, "--connect", ep, "--view", "none", "--truth",
+                    "--lockstep", "--rate", str(RATE), "--kp", "100", "--kd", "3"], env, "wbik sim")
+        procs.append(sim)
+        sim.wait_line("wbik sim:")
+        procs.append(start_bridge(env, ep))
+        yield ep, info, procs
+    finally:
+        for p in reversed(procs):
+            p.stop()
+
+
+def test_a_ros_2_driver_closes_the_loop_and_a_20_hz_teleop_walks_the_simulated_robot_1_m(robot_in_ros, peer):
+    ep, _, procs = robot_in_ros
+    session = zenoh.open(keyexprs.client_config([ep]))
+    payloads: list[bytes] = []  # parsed when read: this process is the driver too
+    state_sub = session.declare_subscriber(keyexprs.state("go1"), lambda s: payloads.append(s.payload.to_bytes()))
+
+    def state(k: int = -1) -> stream_pb2.RobotState:
+        return stream_pb2.RobotState.FromString(payloads[k])
+    driver = RosDriver(peer, session)
+    try:
+        assert wait_for(lambda: payloads and state().mode == stream_pb2.LOOP_MODE_CLOSED, 30), (
+            f"the loop did not close through ROS 2: {state() if payloads else 'no state'}")
+        time.sleep(1.0)  # standing in closed loop
+        x0 = driver.truth_x[-1]
+        n0 = len(payloads)
+        pub = peer.node.create_publisher(Twist, "cmd_vel", RELIABLE)
+        assert wait_for(lambda: pub.get_subscription_count() > 0, 20)
+        cmd = Twist()
+        cmd.linear.x = 0.4
+        t0, sent = time.monotonic(), 0
+        while time.monotonic() - t0 < WALK_FOR_AT_MOST_S and driver.truth_x[-1] - x0 < 1.0:
+            pub.publish(cmd)
+            sent += 1
+            time.sleep(max(0.0, t0 + sent / 20.0 - time.monotonic()))
+        walked = [stream_pb2.RobotState.FromString(p) for p in payloads[n0:]]
+        time.sleep(1.0)
+        x1 = driver.truth_x[-1]
+    finally:
+        driver.close()
+        state_sub.undeclare()
+        session.close()
+    assert all(p.alive() for p in procs), "\n".join(p.output() for p in procs)
+    modes = [s.mode for s in walked]
+    closed = modes.count(stream_pb2.LOOP_MODE_CLOSED) / len(modes)
+    assert stream_pb2.LOOP_MODE_FALLEN not in modes
+    assert closed >= 0.9, f"closed loop for {closed:.0%} of the walk's ticks"
+    # every measurement of the walk taken (the first joint_states may come before the first imu: without an
+    # attitude the service refuses it)
+    assert walked[-1].measurement.received - walked[0].measurement.received > 2.0 * RATE  # 2 s of measurements
+    assert walked[-1].measurement.rejected == walked[0].measurement.rejected
+    a, b = walked[0], walked[-1]
+    assert x1 - x0 >= 1.0, (
+        f"the simulated robot walked {x1 - x0:.2f} m in {WALK_FOR_AT_MOST_S:g} s at 0.4 m/s (the plan "
+        f"{b.base.position.x - a.base.position.x:.2f} m, the estimate "
+        f"{b.base_estimate.position.x - a.base_estimate.position.x:.2f} m; "
+        f"closed {closed:.0%}, stale ticks {b.measurement.stale - a.measurement.stale}, missed ticks "
+        f"{b.timing.missed_total - a.timing.missed_total} of {b.timing.ticks_total - a.timing.ticks_total}, "
+        f"{len(driver.truth_x)} measurements)")
