@@ -51,7 +51,7 @@ lint: $(STAMP)
 	exit $$status
 
 # Every speed claim, measured next to its anchor: BENCH_ARGS="--quick" or "--only roundtrip".
-bench: $(STAMP)
+bench: $(STAMP) $(ROS_STAMP)
 	$(PY) tests/bench/run.py $(BENCH_ARGS)
 
 serve: $(STAMP)

@@ -12,9 +12,7 @@ is ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``: nothing leaves 127.0.0.1.
 
 from __future__ import annotations
 
-import fcntl
 import os
-import random
 import socket
 import subprocess
 import sys
@@ -35,45 +33,16 @@ from wbik.v1 import info_pb2
 
 from wbik_client import protocol as keyexprs
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from ros_domain import take_domain
+
 ROOT = Path(__file__).resolve().parents[2]
 WBIK = ROOT / ".venv" / "bin" / "wbik"            # the service and the simulator
 WBIK_ROS = Path(sys.executable).with_name("wbik")  # this environment's: `wbik ros2`
-DOMAINS = [d for d in range(50, 102) if d != 41]   # Linux keeps ports of domains ≤ 101 below the ephemeral range
 DEADLINE = 60.0
 
 if not WBIK.exists():
     raise pytest.UsageError(f"{WBIK} is missing: run the ROS 2 suite through `make test` (it makes .venv first)")
-
-
-def _udp_ports_in_use() -> set[int]:
-    ports = set()
-    for table in ("/proc/net/udp", "/proc/net/udp6"):
-        try:
-            lines = Path(table).read_text().splitlines()[1:]
-        except OSError:
-            continue
-        for line in lines:
-            ports.add(int(line.split()[1].rsplit(":", 1)[1], 16))
-    return ports
-
-
-def take_domain() -> tuple[int, object]:
-    """A ROS_DOMAIN_ID that no other test run holds and no DDS participant uses; and its lock (keep it)."""
-    candidates = DOMAINS[:]
-    random.shuffle(candidates)
-    in_use = _udp_ports_in_use()
-    for d in candidates:
-        base = 7400 + 250 * d
-        if any(base <= p < base + 250 for p in in_use):
-            continue
-        lock = open(f"/tmp/wbik-ros2-domain-{d}.lock", "w")  # noqa: SIM115 (held for the module's life)
-        try:
-            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            lock.close()
-            continue
-        return d, lock
-    raise RuntimeError(f"every ROS domain of {DOMAINS[0]}–{DOMAINS[-1]} is in use on this machine")
 
 
 def free_port() -> int:
@@ -158,7 +127,7 @@ def start_serve(env, tmp: Path, *flags: str) -> tuple[Proc, str]:
     ep = f"tcp/127.0.0.1:{free_port()}"
     serve = Proc([str(WBIK), "serve", "--listen", ep, "--log-dir", str(tmp / "logs"), "--no-cpu-latency", *flags],
                  env, "wbik serve")
-    serve.wait_line("walking stream")
+    serve.wait_line("wbik: serving" if "--no-stream" in flags else "walking stream")
     return serve, ep
 
 

@@ -18,8 +18,12 @@ Exit codes (those of every ``wbik`` command): 0 stopped (Ctrl-C, SIGTERM); 1 a c
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
+import re
 import signal
+import sys
+import tempfile
 import threading
 import time
 
@@ -108,6 +112,30 @@ def read_urdf(args, info) -> tuple[str | None, str]:
         return None, f"cannot read the service's URDF {path} here ({exc.strerror}; give --urdf FILE)"
 
 
+@contextlib.contextmanager
+def _stderr_of_c():
+    """What the C libraries (rcl) write on file descriptor 2 meanwhile, kept: rcl logs its own line for an
+    argument it refuses, and the command says it once, in its own words. Yields a callable returning it."""
+    sys.stderr.flush()
+    saved = os.dup(2)
+    with tempfile.TemporaryFile(mode="w+b") as tmp:
+        os.dup2(tmp.fileno(), 2)
+        text = ""
+        try:
+            yield lambda: text
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            tmp.seek(0)
+            text = tmp.read().decode(errors="replace")
+
+
+def _rcl_reason(exc: BaseException) -> str:
+    """rcl's message without its source locations: ``Couldn't parse remap rule: '-r x'``."""
+    text = first_line(exc).removeprefix("failed to initialize rcl: ")
+    return re.split(r"\. Error: |, at /", text)[0]
+
+
 def cmd_ros2(args) -> int:
     import math
 
@@ -138,11 +166,18 @@ def cmd_ros2(args) -> int:
     from .topics import NODE_NAME
 
     ros_argv = ["wbik", "--ros-args", *args.ros_args] if args.ros_args else ["wbik"]
-    try:
-        context = rclpy.Context()
-        rclpy.init(args=ros_argv, context=context, signal_handler_options=SignalHandlerOptions.NO)
-    except Exception as exc:  # rclpy's RCLError for a malformed --ros-args
-        raise CliError(f"ROS 2 refused the arguments {' '.join(args.ros_args or [])!r}: {first_line(exc)}") from None
+    context = rclpy.Context()
+    with _stderr_of_c() as said:
+        try:
+            rclpy.init(args=ros_argv, context=context, signal_handler_options=SignalHandlerOptions.NO)
+            failure = None
+        except Exception as exc:  # rclpy's RCLError for a malformed --ros-args
+            failure = exc
+    if failure is not None:
+        given = " ".join(args.ros_args or [])
+        raise CliError(f"ROS 2 refused the arguments {given!r}: {_rcl_reason(failure)}") from None
+    if said():
+        print(said(), end="", file=sys.stderr, flush=True)
     session = None
     node = bridge = None
     try:
