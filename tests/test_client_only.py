@@ -125,7 +125,8 @@ def test_client_alone_offers_its_commands_and_names_what_the_others_need(router,
 
 
 def test_a_full_install_offers_every_command():
-    from wbik_client.cli import CLIENT_COMMANDS, SERVER_COMMAND_MODULES, SERVER_COMMANDS, build_parser
+    from wbik_client.cli import (CLIENT_COMMANDS, OPTIONAL_COMMAND_MODULES, SERVER_COMMAND_MODULES, SERVER_COMMANDS,
+                                 build_parser)
 
     def commands(parser):  # the functions a parser and its subcommands run
         if parser.get_default("func") is not None:
@@ -136,7 +137,7 @@ def test_a_full_install_offers_every_command():
                     yield from commands(p)
 
     sub = next(a for a in build_parser()._actions if a.dest == "command")
-    assert set(sub.choices) == {"solve", *CLIENT_COMMANDS, *SERVER_COMMANDS}
+    assert set(sub.choices) == {"solve", *CLIENT_COMMANDS, *SERVER_COMMANDS, *OPTIONAL_COMMAND_MODULES}
     for name in SERVER_COMMANDS:  # the real commands, not the client-only stand-ins
         assert {f.__module__ for f in commands(sub.choices[name])} == {SERVER_COMMAND_MODULES[name]}
 

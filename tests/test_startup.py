@@ -53,12 +53,12 @@ def test_a_service_command_registers_itself_alone():
 
 
 def test_without_a_command_every_command_is_listed():
-    from wbik_client.cli import CLIENT_COMMANDS, SERVER_COMMANDS, build_parser, command_of
+    from wbik_client.cli import CLIENT_COMMANDS, OPTIONAL_COMMAND_MODULES, SERVER_COMMANDS, build_parser, command_of
 
     assert command_of([]) is None and command_of(["--help"]) is None and command_of(["bogus"]) is None
     assert command_of(["-v", "serve", "--no-log"]) == "serve"
     sub = next(a for a in build_parser(["--help"])._actions if a.dest == "command")
-    assert set(sub.choices) == {"solve", *CLIENT_COMMANDS, *SERVER_COMMANDS}
+    assert set(sub.choices) == {"solve", *CLIENT_COMMANDS, *SERVER_COMMANDS, *OPTIONAL_COMMAND_MODULES}
 
 
 def test_the_core_imports_no_qp_solver_until_one_is_asked_for():

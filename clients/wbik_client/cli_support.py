@@ -15,7 +15,8 @@ code   name           meaning
 3      UNREACHABLE    nothing answered, or nothing to work on: no router reachable, no service on
                       the key expression, no walking-stream state or setpoints, nothing to plot or
                       replay in a log
-4      NOT_INSTALLED  the command needs the service's part of wbik (``pip install 'wbik[server]'``)
+4      NOT_INSTALLED  the command needs the service's part of wbik (``pip install 'wbik[server]'``), or for
+                      ``wbik ros2`` ROS 2's rclpy (``pip install 'wbik[ros2]'``)
 =====  =============  ==========================================================================
 """
 
