@@ -125,8 +125,13 @@ def test_client_alone_offers_its_commands_and_names_what_the_others_need(router,
 
 
 def test_a_full_install_offers_every_command():
-    from wbik_client.cli import (CLIENT_COMMANDS, OPTIONAL_COMMAND_MODULES, SERVER_COMMAND_MODULES, SERVER_COMMANDS,
-                                 build_parser)
+    from wbik_client.cli import (
+        CLIENT_COMMANDS,
+        OPTIONAL_COMMAND_MODULES,
+        SERVER_COMMAND_MODULES,
+        SERVER_COMMANDS,
+        build_parser,
+    )
 
     def commands(parser):  # the functions a parser and its subcommands run
         if parser.get_default("func") is not None:

@@ -127,13 +127,21 @@ def start_serve(env, tmp: Path, *flags: str) -> tuple[Proc, str]:
     ep = f"tcp/127.0.0.1:{free_port()}"
     serve = Proc([str(WBIK), "serve", "--listen", ep, "--log-dir", str(tmp / "logs"), "--no-cpu-latency", *flags],
                  env, "wbik serve")
-    serve.wait_line("wbik: serving" if "--no-stream" in flags else "walking stream")
+    try:
+        serve.wait_line("wbik: serving" if "--no-stream" in flags else "walking stream")
+    except BaseException:
+        serve.stop()
+        raise
     return serve, ep
 
 
 def start_bridge(env, ep: str, *flags: str) -> Proc:
     bridge = Proc([str(WBIK_ROS), "ros2", "--connect", ep, *flags], env, "wbik ros2")
-    bridge.wait_line("wbik ros2: node")
+    try:
+        bridge.wait_line("wbik ros2: node")
+    except BaseException:
+        bridge.stop()
+        raise
     return bridge
 
 
