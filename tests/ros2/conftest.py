@@ -34,6 +34,7 @@ from wbik.v1 import info_pb2
 from wbik_client import protocol as keyexprs
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from helpers import wait_until as wait_for  # noqa: F401 (the tests' deadline polling, from tests/helpers.py)
 from ros_domain import take_domain
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -125,7 +126,8 @@ def wait_info(endpoint: str, ns: str, timeout: float = DEADLINE) -> info_pb2.Rob
 
 def start_serve(env, tmp: Path, *flags: str) -> tuple[Proc, str]:
     ep = f"tcp/127.0.0.1:{free_port()}"
-    serve = Proc([str(WBIK), "serve", "--listen", ep, "--log-dir", str(tmp / "logs"), "--no-cpu-latency", *flags],
+    # no log, no polling, no CPUs kept awake: these tests share two cores with everything else on the machine
+    serve = Proc([str(WBIK), "serve", "--listen", ep, "--no-log", "--busy-poll-us", "0", "--no-cpu-latency", *flags],
                  env, "wbik serve")
     try:
         serve.wait_line("wbik: serving" if "--no-stream" in flags else "walking stream")
@@ -183,12 +185,3 @@ def peer(domain):
     p = RosPeer(domain)
     yield p
     p.close()
-
-
-def wait_for(pred, timeout: float = DEADLINE, interval: float = 0.05) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(interval)
-    return bool(pred())

@@ -192,3 +192,43 @@ def test_the_loop_diagnostic_and_the_resume_service(system, peer):
     future = client.call_async(Trigger.Request())
     assert wait_for(future.done, 20)
     assert future.result().success
+
+
+def test_namespace_remapping_twist_stamped_and_foot_targets(system, peer, env):
+    """`--ros-args -r __ns:=/stamped -r __node:=wbik_b`: the second node's topics are under /stamped; with
+    `--twist-stamped` its cmd_vel is a TwistStamped; a foot target held at 20 Hz lifts that foot there."""
+    from geometry_msgs.msg import TwistStamped
+
+    ep, _, _ = system
+    bridge = start_bridge(env, ep, "--twist-stamped", "--ros-args", "-r", "__ns:=/stamped", "-r", "__node:=wbik_b")
+    watch = StateWatch(ep)
+    try:
+        assert "node /stamped/wbik_b" in bridge.wait_line("wbik ros2: node")
+        cmd = peer.node.create_publisher(TwistStamped, "/stamped/cmd_vel", RELIABLE)
+        foot = peer.node.create_publisher(PointStamped, "/stamped/" + topics.foot_target("FL_foot"), RELIABLE)
+        assert wait_for(lambda: cmd.get_subscription_count() > 0 and foot.get_subscription_count() > 0, 20)
+        assert wait_for(lambda: watch.latest() is not None, 20)
+        seq0 = watch.latest().command_sequence
+        t = TwistStamped()
+        t.twist.linear.x = 0.0
+        cmd.publish(t)
+        assert wait_for(lambda: watch.latest().command_sequence != seq0, 10), "the TwistStamped never arrived"
+        target = PointStamped()
+        target.header.frame_id = "odom"
+        s = next(f for f in watch.latest().feet if f.frame == "FL_foot").position  # where the robot stands now
+        target.point.x, target.point.y, target.point.z = s.x + 0.03, s.y, s.z + 0.06
+        t0 = time.monotonic()
+
+        def lifted():
+            fl = next(f for f in watch.latest().feet if f.frame == "FL_foot")
+            return abs(fl.position.z - target.point.z) < 0.01 and abs(fl.position.x - target.point.x) < 0.01
+
+        ok = False
+        while time.monotonic() - t0 < 15 and not ok:
+            foot.publish(target)
+            time.sleep(0.05)
+            ok = lifted()
+        assert ok, next(f for f in watch.latest().feet if f.frame == "FL_foot")
+    finally:
+        watch.close()
+        assert bridge.stop() == 0, bridge.output()

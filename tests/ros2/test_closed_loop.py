@@ -15,6 +15,7 @@ in 15 s at a load average of 11), while the lockstep robot is exactly as far beh
 
 from __future__ import annotations
 
+import os
 import time
 
 import pytest
@@ -34,6 +35,10 @@ RATE = 250.0  # Hz of the stream (and the simulator): half the default, for a lo
 # 1 m at 0.4 m/s takes 2.5 s and the start; a loaded machine slows the simulator (real time: it keeps up
 # with the wall clock only as far as the CPUs let it), so the teleop goes on until 1 m or this long
 WALK_FOR_AT_MOST_S = 15.0
+# The walking loop's thread real-time (README, Real-time placement), as on a robot's computer: on a machine
+# loaded by other work (load average 6–8 on 2 cores) the loop otherwise missed half its ticks and the robot,
+# its motors fed late, fell over in 3 runs of 5. As root (CI); without root the loop runs as by default.
+PLACED = ("--stream-priority", "50") if os.geteuid() == 0 else ()
 
 
 class RosDriver:
@@ -44,6 +49,7 @@ class RosDriver:
         self.tick = 0
         self.t0_ns: int | None = None  # the driver's clock at the simulator's time 0
         self.truth_x: list[float] = []
+        self.truth_pose = None
         self.last_stamp_ns: int | None = None
         # a lockstep simulator answers every setpoint: none may be dropped on the way
         self.to_motors = session.declare_publisher(keyexprs.joints(SIM_NS),
@@ -81,6 +87,7 @@ class RosDriver:
         self.pub_imu.publish(imu)   # the IMU first: the measurement of these joints carries it
         self.pub_js.publish(js)
         self.truth_x.append(m.base_pose.position.x)  # the simulator's truth (--truth), for the test alone
+        self.truth_pose = m.base_pose
 
     def close(self) -> None:
         self.sub.undeclare()
@@ -89,7 +96,7 @@ class RosDriver:
 
 @pytest.fixture
 def robot_in_ros(env, tmp_path):
-    serve, ep = start_serve(env, tmp_path, "--rate", str(RATE))
+    serve, ep = start_serve(env, tmp_path, "--rate", str(RATE), *PLACED)
     procs = [serve]
     try:
         info = wait_info(ep, "go1")
@@ -140,10 +147,13 @@ def test_a_ros_2_driver_closes_the_loop_and_a_20_hz_teleop_walks_the_simulated_r
     closed = modes.count(stream_pb2.LOOP_MODE_CLOSED) / len(modes)
     assert stream_pb2.LOOP_MODE_FALLEN not in modes
     assert closed >= 0.9, f"closed loop for {closed:.0%} of the walk's ticks"
-    # every measurement of the walk taken (the first joint_states may come before the first imu: without an
-    # attitude the service refuses it)
-    assert walked[-1].measurement.received - walked[0].measurement.received > 2.0 * RATE  # 2 s of measurements
-    assert walked[-1].measurement.rejected == walked[0].measurement.rejected
+    # in lockstep one measurement answers each setpoint: about one per tick of the walk
+    ticks = walked[-1].timing.ticks_total - walked[0].timing.ticks_total
+    received = walked[-1].measurement.received - walked[0].measurement.received
+    assert received >= 0.8 * ticks > 0
+    # and the service took them: a joint_states whose imu was lost on the way (best effort) or came over 0.1 s
+    # before it goes without an attitude, which the service refuses; at most 1 % of them
+    assert walked[-1].measurement.rejected - walked[0].measurement.rejected <= 0.01 * received
     a, b = walked[0], walked[-1]
     assert x1 - x0 >= 1.0, (
         f"the simulated robot walked {x1 - x0:.2f} m in {WALK_FOR_AT_MOST_S:g} s at 0.4 m/s (the plan "
@@ -151,4 +161,4 @@ def test_a_ros_2_driver_closes_the_loop_and_a_20_hz_teleop_walks_the_simulated_r
         f"{b.base_estimate.position.x - a.base_estimate.position.x:.2f} m; "
         f"closed {closed:.0%}, stale ticks {b.measurement.stale - a.measurement.stale}, missed ticks "
         f"{b.timing.missed_total - a.timing.missed_total} of {b.timing.ticks_total - a.timing.ticks_total}, "
-        f"{len(driver.truth_x)} measurements)")
+        f"{len(driver.truth_x)} measurements; the trunk at the end {driver.truth_pose})")

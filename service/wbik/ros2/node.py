@@ -79,7 +79,9 @@ class RosBridge:
         self._lock = threading.Lock()
         self._JointState, self._Odometry, self._DiagnosticArray = JointState, Odometry, DiagnosticArray
         self._session = session
-        self._sequence = 0
+        # sequences of cmd/base, cmd/feet and measured: from the wall clock in µs, so that a restarted node goes on
+        # above the sequences of the one before (the service refuses a measurement older than the last it took)
+        self._sequence = time.time_ns() // 1000
         self._imu: tuple[float, measurement_pb2.Imu] | None = None
         self._feet_targets: dict[str, tuple[float, list[float]]] = {}
         self._state_payload: bytes | None = None
