@@ -15,6 +15,7 @@ in 15 s at a load average of 11), while the lockstep robot is exactly as far beh
 
 from __future__ import annotations
 
+import contextlib
 import os
 import time
 
@@ -94,14 +95,15 @@ class RosDriver:
         self.peer.node.destroy_subscription(self.commands)
 
 
-@pytest.fixture
-def robot_in_ros(env, tmp_path):
+@contextlib.contextmanager
+def ros_robot(env, tmp_path, *sim_flags: str):
+    """`wbik serve`, `wbik sim` in the namespace ``relay`` (with ``sim_flags``) and `wbik ros2`."""
     serve, ep = start_serve(env, tmp_path, "--rate", str(RATE), *PLACED)
     procs = [serve]
     try:
         info = wait_info(ep, "go1")
         sim = Proc([str(WBIK), "sim", "--namespace", SIM_NS, "--connect", ep, "--view", "none", "--truth",
-                    "--lockstep", "--rate", str(RATE), "--kp", "100", "--kd", "3"], env, "wbik sim")
+                    "--lockstep", "--rate", str(RATE), "--kp", "100", "--kd", "3", *sim_flags], env, "wbik sim")
         procs.append(sim)
         sim.wait_line("wbik sim:")
         procs.append(start_bridge(env, ep))
@@ -109,6 +111,12 @@ def robot_in_ros(env, tmp_path):
     finally:
         for p in reversed(procs):
             p.stop()
+
+
+@pytest.fixture
+def robot_in_ros(env, tmp_path):
+    with ros_robot(env, tmp_path) as r:
+        yield r
 
 
 def test_a_ros_2_driver_closes_the_loop_and_a_20_hz_teleop_walks_the_simulated_robot_1_m(robot_in_ros, peer):
@@ -145,7 +153,12 @@ def test_a_ros_2_driver_closes_the_loop_and_a_20_hz_teleop_walks_the_simulated_r
     assert all(p.alive() for p in procs), "\n".join(p.output() for p in procs)
     modes = [s.mode for s in walked]
     closed = modes.count(stream_pb2.LOOP_MODE_CLOSED) / len(modes)
-    assert stream_pb2.LOOP_MODE_FALLEN not in modes
+    fell = [s for s in walked if s.mode == stream_pb2.LOOP_MODE_FALLEN]
+    assert not fell, (f"fell {fell[0].time - walked[0].time:.2f} s into the walk: {fell[0].fall_reason} (closed "
+                      f"{modes.count(stream_pb2.LOOP_MODE_CLOSED)} of {len(modes)} ticks, missed ticks "
+                      f"{walked[-1].timing.missed_total - walked[0].timing.missed_total}, measurements "
+                      f"{walked[-1].measurement}; the driver relayed {driver.tick} setpoints and "
+                      f"{len(driver.truth_x)} measurements)")
     assert closed >= 0.9, f"closed loop for {closed:.0%} of the walk's ticks"
     # in lockstep one measurement answers each setpoint: about one per tick of the walk
     ticks = walked[-1].timing.ticks_total - walked[0].timing.ticks_total
@@ -162,3 +175,39 @@ def test_a_ros_2_driver_closes_the_loop_and_a_20_hz_teleop_walks_the_simulated_r
         f"closed {closed:.0%}, stale ticks {b.measurement.stale - a.measurement.stale}, missed ticks "
         f"{b.timing.missed_total - a.timing.missed_total} of {b.timing.ticks_total - a.timing.ticks_total}, "
         f"{len(driver.truth_x)} measurements; the trunk at the end {driver.truth_pose})")
+
+
+def test_a_fall_is_an_error_in_diagnostics_and_the_resume_service_ends_the_safe_mode(env, tmp_path, peer):
+    """The simulated robot pushed over (400 N sideways at 2 s for 0.3 s): `/diagnostics` reports the walking
+    loop ERROR with the service's fall reason, and a call of `resume` takes the loop out of the fall's safe
+    mode, as the service logs (the robot still lying, it may find it fallen again at once)."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from std_srvs.srv import Trigger
+
+    with ros_robot(env, tmp_path, "--push", "2,0,400,0,0.3") as (ep, _, procs):
+        session = zenoh.open(keyexprs.client_config([ep]))
+        modes: list[int] = []
+        def on_state(sample) -> None:
+            modes.append(stream_pb2.RobotState.FromString(sample.payload.to_bytes()).mode)
+
+        sub = session.declare_subscriber(keyexprs.state("go1"), on_state)
+        driver = RosDriver(peer, session)
+        diags = peer.collect(DiagnosticArray, "/diagnostics", RELIABLE,
+                             lambda a: [(s.level[0], s.message) for s in a.status if "walking loop" in s.name])
+        try:
+            assert wait_for(lambda: any(d and d[0][0] == 2 for _, d in diags), 40), (
+                f"no ERROR in /diagnostics; modes seen {set(modes)}")
+            level, message = next(d[0] for _, d in diags if d and d[0][0] == 2)
+            assert message.startswith("fallen: ") and "resume" in message
+            assert stream_pb2.LOOP_MODE_FALLEN in modes
+            client = peer.node.create_client(Trigger, "resume")
+            assert client.wait_for_service(timeout_sec=20)
+            future = client.call_async(Trigger.Request())
+            assert wait_for(future.done, 20) and future.result().success
+            assert wait_for(lambda: any("resumed after the fall" in line for line in procs[0].lines), 10), (
+                f"resume did not leave the safe mode: {procs[0].output()}")
+        finally:
+            driver.close()
+            sub.undeclare()
+            session.close()
+        assert all(p.alive() for p in procs)

@@ -73,6 +73,20 @@ def import_rclpy():
     return rclpy
 
 
+def make_executor(context):
+    """rclpy's EventsExecutor where this rclpy has it (Jazzy's 7.1 does, as experimental): its wait and
+    dispatch are C++, several times the messages per second of the SingleThreadedExecutor, which
+    runs them in Python and, on a loaded machine, let the robot's joint_states and imu at 250 Hz
+    overflow their queues. Else the SingleThreadedExecutor."""
+    try:
+        from rclpy.experimental import EventsExecutor
+    except ImportError:
+        from rclpy.executors import SingleThreadedExecutor
+
+        return SingleThreadedExecutor(context=context)
+    return EventsExecutor(context=context)
+
+
 def default_discovery(environ=os.environ) -> str:
     """Set ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` where the user chose no range; return the range in force."""
     if "ROS_AUTOMATIC_DISCOVERY_RANGE" not in environ and "ROS_LOCALHOST_ONLY" not in environ:
@@ -159,7 +173,6 @@ def cmd_ros2(args) -> int:
         raise CliError(f"--urdf {args.urdf!r} does not exist")
     discovery = default_discovery()
     rclpy = import_rclpy()
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
 
     from .node import RosBridge
@@ -192,7 +205,7 @@ def cmd_ros2(args) -> int:
         except Exception as exc:
             raise CliError(f"ROS 2 could not create the node: {first_line(exc)}") from None
         bridge = RosBridge(node, session, ns, info, urdf, options)
-        executor = SingleThreadedExecutor(context=context)
+        executor = make_executor(context)
         executor.add_node(node)
         stop = threading.Event()
         for sig in (signal.SIGINT, signal.SIGTERM):

@@ -79,9 +79,10 @@ class RosBridge:
         self._lock = threading.Lock()
         self._JointState, self._Odometry, self._DiagnosticArray = JointState, Odometry, DiagnosticArray
         self._session = session
-        # sequences of cmd/base, cmd/feet and measured: from the wall clock in µs, so that a restarted node goes on
-        # above the sequences of the one before (the service refuses a measurement older than the last it took)
-        self._sequence = time.time_ns() // 1000
+        # one sequence per key (cmd/base, cmd/feet, measured: the service counts a gap in one as lost messages),
+        # from the wall clock in µs, so that a restarted node goes on above the sequences of the one before
+        start = time.time_ns() // 1000
+        self._sequences = {"base": start, "feet": start, "measured": start}
         self._imu: tuple[float, measurement_pb2.Imu] | None = None
         self._feet_targets: dict[str, tuple[float, list[float]]] = {}
         self._state_payload: bytes | None = None
@@ -183,14 +184,14 @@ class RosBridge:
         if due:
             log.warning("refused a message on %s (%d so far): %s", topic, count.refused, err)
 
-    def _next_sequence(self) -> int:
-        self._sequence += 1
-        return self._sequence
+    def _next_sequence(self, key: str) -> int:
+        self._sequences[key] += 1
+        return self._sequences[key]
 
     # -- ROS 2 → Zenoh -----------------------------------------------------------------------------
     def _on_cmd_vel(self, msg) -> None:
         twist = msg.twist if self.options.twist_stamped else msg
-        cmd = conv.twist_to_base_command(twist, self._next_sequence(), time.time_ns())
+        cmd = conv.twist_to_base_command(twist, self._next_sequence("base"), time.time_ns())
         self._pub_base.put(cmd.SerializeToString())
 
     def _foot_callback(self, foot: str):
@@ -199,7 +200,7 @@ class RosBridge:
             now = time.monotonic()
             self._feet_targets[foot] = (now, xyz)
             fresh = {f: p for f, (t, p) in self._feet_targets.items() if now - t <= self.options.feet_timeout}
-            cmd = conv.feet_command(fresh, self.feet, self._next_sequence(), time.time_ns())
+            cmd = conv.feet_command(fresh, self.feet, self._next_sequence("feet"), time.time_ns())
             self._pub_feet.put(cmd.SerializeToString())
         return on_target
 
@@ -212,12 +213,12 @@ class RosBridge:
         imu = None
         if self._imu is not None and time.monotonic() - self._imu[0] <= self.options.imu_timeout:
             imu = self._imu[1]
-        m = conv.measurement(msg, self.joints, imu, self._next_sequence(), time.time_ns())
+        m = conv.measurement(msg, self.joints, imu, self._next_sequence("measured"), time.time_ns())
         self._pub_measured.put(m.SerializeToString())
 
     def _on_resume(self, request, response):
         try:
-            self._pub_base.put(conv.resume_command(self._next_sequence(), time.time_ns()).SerializeToString())
+            self._pub_base.put(conv.resume_command(self._next_sequence("base"), time.time_ns()).SerializeToString())
             response.success = True
             response.message = "resume sent: the robot stands again where it is once the loop takes it"
         except Exception as exc:
