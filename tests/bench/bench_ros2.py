@@ -63,7 +63,7 @@ class _Proc:
                 self.proc.wait(10)
 
 
-def measure(duration: float) -> dict:
+def measure(duration: float, serve_args: tuple[str, ...] = ()) -> dict:
     import json
 
     if not (ROS_VENV / "bin" / "wbik").exists():
@@ -74,7 +74,8 @@ def measure(duration: float) -> dict:
     ep = endpoint()
     procs: list[_Proc] = []
     try:
-        with tmpdir() as d, Child("serve", "--listen", ep, "--", "--log-dir", d, "--rate", str(RATE)):
+        with tmpdir() as d, Child("serve", "--listen", ep, "--", "--log-dir", d, "--rate", str(RATE),
+                                       *serve_args):
             bridge = _Proc([str(ROS_VENV / "bin" / "wbik"), "ros2", "--connect", ep], env)
             procs.append(bridge)
             bridge.wait_for("wbik ros2: node", 60)
@@ -101,23 +102,32 @@ def measure(duration: float) -> dict:
         lock.close()
 
 
-def run(args) -> list[dict]:
-    duration = 3.0 if args.quick else 20.0
-    args.progress(f"wbik serve at {RATE:g} Hz, wbik ros2, a ROS 2 and a Zenoh subscriber for {duration:g} s")
-    res = measure(duration)
+def _rows(sec: str, res: dict, duration: float, label: str, with_targets: bool) -> list[dict]:
     ros, zen = res["ros"], res["zenoh"]
-    pz = pct(zen)
-    sec = "ros2"
+    pz, p = pct(zen), pct(ros)
     anchors = {k: {"name": f"bare Zenoh subscriber {k}, same run", "value": pz[k]} for k in ("p50", "p99")}
-    p = pct(ros)
     targets = {"p50": (f"< {P50_TARGET_US:g} us", p["p50"] < P50_TARGET_US),
-               "p99": (f"< {P99_TARGET_US:g} us", p["p99"] < P99_TARGET_US)}
-    rows = latency_rows(sec, "setpoint publication → ROS 2 subscriber (joint_commands)", ros, ("p50", "p99"),
+               "p99": (f"< {P99_TARGET_US:g} us", p["p99"] < P99_TARGET_US)} if with_targets else None
+    rows = latency_rows(sec, f"setpoint publication → ROS 2 subscriber (joint_commands){label}", ros, ("p50", "p99"),
                         anchors=anchors, targets=targets)
-    rows += latency_rows(sec, "setpoint publication → Zenoh subscriber (the anchor)", zen, ("p50", "p99"))
+    rows += latency_rows(sec, f"setpoint publication → Zenoh subscriber (the anchor){label}", zen, ("p50", "p99"))
     rows.append({"section": sec, "metric": f"setpoints the ROS 2 subscriber received, % of the {len(zen)} the Zenoh "
-                                           f"one did in {duration:g} s", "value": 100.0 * len(ros) / max(len(zen), 1),
-                 "unit": "%"})
-    rows.append({"section": sec, "metric": f"wbik ros2 CPU at {RATE:g} Hz (% of a core)", "value": res["cpu"],
-                 "unit": "%", "target": f"< {CPU_TARGET:g} %", "passed": res["cpu"] < CPU_TARGET})
+                                           f"one did in {duration:g} s{label}",
+                 "value": 100.0 * len(ros) / max(len(zen), 1), "unit": "%"})
+    cpu = {"section": sec, "metric": f"wbik ros2 CPU at {RATE:g} Hz (% of a core){label}", "value": res["cpu"],
+           "unit": "%"}
+    if with_targets:
+        cpu.update(target=f"< {CPU_TARGET:g} %", passed=res["cpu"] < CPU_TARGET)
+    return [*rows, cpu]
+
+
+def run(args) -> list[dict]:
+    """As users start `wbik serve` (the targets), then with `--no-log`: the log writer, a process of its own
+    on the same two cores, delays the stream's publication itself (the anchor's p99 with it and without)."""
+    duration = 3.0 if args.quick else 20.0
+    rows = []
+    for serve_args, label, targets in (((), "", True), (("--no-log",), ", wbik serve --no-log", False)):
+        args.progress(f"wbik serve {' '.join(serve_args)} at {RATE:g} Hz, wbik ros2, a ROS 2 and a Zenoh subscriber "
+                      f"for {duration:g} s")
+        rows += _rows("ros2", measure(duration, serve_args), duration, label, targets)
     return rows
