@@ -40,6 +40,11 @@ WALK_FOR_AT_MOST_S = 15.0
 # loaded by other work (load average 6–8 on 2 cores) the loop otherwise missed half its ticks and the robot,
 # its motors fed late, fell over in 3 runs of 5. As root (CI); without root the loop runs as by default.
 PLACED = ("--stream-priority", "50") if os.geteuid() == 0 else ()
+# The driver's measurements cross DDS and then Zenoh, through three Python processes: at a load average of
+# 7–10 they arrived 50–85 ms old, over the default measurement timeout (0.05 s), the loop ran open most
+# ticks and the robot fell; with 0.15 s (README, ROS 2) it walked in most runs at that load, in every one
+# below it.
+MEASUREMENT_TIMEOUT = "0.15"
 
 
 class RosDriver:
@@ -98,7 +103,8 @@ class RosDriver:
 @contextlib.contextmanager
 def ros_robot(env, tmp_path, *sim_flags: str):
     """`wbik serve`, `wbik sim` in the namespace ``relay`` (with ``sim_flags``) and `wbik ros2`."""
-    serve, ep = start_serve(env, tmp_path, "--rate", str(RATE), *PLACED)
+    serve, ep = start_serve(env, tmp_path, "--rate", str(RATE), "--measurement-timeout", MEASUREMENT_TIMEOUT,
+                            *PLACED)
     procs = [serve]
     try:
         info = wait_info(ep, "go1")
