@@ -70,8 +70,9 @@ import zenoh
 from wbik.core import Robot
 from wbik.core.estimation.intake import MeasurementIntake
 from wbik.core.measurement import Measurement
-from wbik.core.walking import BaseCommand, WalkingController, WalkingOptions, gait_named, terrain_from_spec
+from wbik.core.walking import BaseCommand, WalkingOptions, gait_named, terrain_from_spec
 from wbik.core.walking.controller import WalkingState
+from wbik.core.walking.factory import Controller, make_controller
 from wbik.v1 import log_pb2, measurement_pb2, stream_pb2
 
 from wbik_client import protocol as keyexprs
@@ -238,7 +239,7 @@ class _LoopDead(Exception):
 class StreamService:
     def __init__(self, session: zenoh.Session, robot: Robot, mcap: McapLog | None = None,
                  *, namespace: str | None = None, options: StreamOptions | None = None,
-                 controller: WalkingController | None = None, instance: str | None = None,
+                 controller: Controller | None = None, instance: str | None = None,
                  on_fault: Callable[[str], None] | None = None, cpu_latency: CpuLatency | None = None):
         self.options = options or StreamOptions()
         self.cpu_latency = cpu_latency  # touched on every tick at full rate: the CPUs stay awake (cpu_latency.py)
@@ -247,10 +248,11 @@ class StreamService:
         self.mcap = mcap
         ns = keyexprs.check_robot_name(namespace or robot.name)
         self.namespace = ns
-        self.controller = controller or WalkingController(robot, terrain_from_spec(self.options.terrain),
-                                                          WalkingOptions(gait=self.options.gait,
-                                                                         stride_duration=self.options.stride_duration,
-                                                                         apex_height=self.options.apex_height))
+        # the robot's controller: the biped gait for two flat soles (walking.factory), else the four-legged gaits
+        self.controller = controller or make_controller(robot, terrain_from_spec(self.options.terrain),
+                                                        WalkingOptions(gait=self.options.gait,
+                                                                       stride_duration=self.options.stride_duration,
+                                                                       apex_height=self.options.apex_height))
         self.period = 1.0 / self.options.rate
         self.idle_period = 1.0 / self.options.idle_rate if self.options.idle_rate > 0 else 0.0
         self.key_cmd_base, self.key_cmd_feet = keyexprs.cmd_base(ns), keyexprs.cmd_feet(ns)

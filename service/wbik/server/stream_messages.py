@@ -63,6 +63,28 @@ def _vec(v, a) -> None:
     v.x, v.y, v.z = float(a[0]), float(a[1]), float(a[2])
 
 
+def _biped(m: stream_pb2.RobotState, plan) -> None:
+    """A biped's plan (``BipedWalkingState.biped``: support, ZMP and margin, CoM, DCM, footsteps) or, for
+    other robots, none of those fields."""
+    if plan is None:
+        if m.support:
+            for name in ("support", "zmp", "zmp_margin", "com", "dcm", "dcm_measured", "footsteps"):
+                m.ClearField(name)
+        return
+    m.support, m.zmp_margin = plan.phase, plan.zmp_margin
+    _vec(m.zmp, plan.zmp)
+    _vec(m.com, plan.com)
+    _vec(m.dcm, plan.dcm)
+    if plan.dcm_measured is not None:
+        _vec(m.dcm_measured, plan.dcm_measured)
+    else:
+        m.ClearField("dcm_measured")
+    del m.footsteps[:]
+    for frame, position, yaw, when in plan.footsteps:
+        f = m.footsteps.add(frame=frame, yaw=yaw, time=when)
+        _vec(f.position, position)
+
+
 class TickMessages(Refilled):
     """JointSetpoints and RobotState bytes of a stream's ticks (see the module docstring)."""
 
@@ -147,4 +169,5 @@ class TickMessages(Refilled):
         tm.period, tm.dt, tm.compute, tm.missed, tm.missed_total, tm.ticks_total = \
             t.period, t.dt, t.compute, t.missed, t.missed_total, t.ticks_total
         tm.lateness = 0.0 if t.lateness < 0.0 else t.lateness
+        _biped(m, getattr(s, "biped", None))
         return m.SerializeToString()

@@ -127,7 +127,7 @@ class TickTiming(_message.Message):
     def __init__(self, period: _Optional[float] = ..., dt: _Optional[float] = ..., compute: _Optional[float] = ..., lateness: _Optional[float] = ..., missed: _Optional[int] = ..., missed_total: _Optional[int] = ..., ticks_total: _Optional[int] = ...) -> None: ...
 
 class RobotState(_message.Message):
-    __slots__ = ("stamp", "tick", "time", "gait", "pending_gait", "stride_phase", "feet", "base", "base_velocity", "timing", "command_sequence", "command_timed_out", "ik_bounded", "rejected_commands", "last_error", "terrain", "mode", "base_estimate", "base_velocity_estimate", "measurement", "tick_faults", "last_fault", "ik_failed", "ik_message", "fall_reason")
+    __slots__ = ("stamp", "tick", "time", "gait", "pending_gait", "stride_phase", "feet", "base", "base_velocity", "timing", "command_sequence", "command_timed_out", "ik_bounded", "rejected_commands", "last_error", "terrain", "mode", "base_estimate", "base_velocity_estimate", "measurement", "tick_faults", "last_fault", "ik_failed", "ik_message", "fall_reason", "support", "zmp", "zmp_margin", "com", "dcm", "dcm_measured", "footsteps")
     STAMP_FIELD_NUMBER: _ClassVar[int]
     TICK_FIELD_NUMBER: _ClassVar[int]
     TIME_FIELD_NUMBER: _ClassVar[int]
@@ -153,6 +153,13 @@ class RobotState(_message.Message):
     IK_FAILED_FIELD_NUMBER: _ClassVar[int]
     IK_MESSAGE_FIELD_NUMBER: _ClassVar[int]
     FALL_REASON_FIELD_NUMBER: _ClassVar[int]
+    SUPPORT_FIELD_NUMBER: _ClassVar[int]
+    ZMP_FIELD_NUMBER: _ClassVar[int]
+    ZMP_MARGIN_FIELD_NUMBER: _ClassVar[int]
+    COM_FIELD_NUMBER: _ClassVar[int]
+    DCM_FIELD_NUMBER: _ClassVar[int]
+    DCM_MEASURED_FIELD_NUMBER: _ClassVar[int]
+    FOOTSTEPS_FIELD_NUMBER: _ClassVar[int]
     stamp: _timestamp_pb2.Timestamp
     tick: int
     time: float
@@ -178,7 +185,26 @@ class RobotState(_message.Message):
     ik_failed: bool
     ik_message: str
     fall_reason: str
-    def __init__(self, stamp: _Optional[_Union[datetime.datetime, _timestamp_pb2.Timestamp, _Mapping]] = ..., tick: _Optional[int] = ..., time: _Optional[float] = ..., gait: _Optional[str] = ..., pending_gait: _Optional[str] = ..., stride_phase: _Optional[float] = ..., feet: _Optional[_Iterable[_Union[FootState, _Mapping]]] = ..., base: _Optional[_Union[_common_pb2.Pose, _Mapping]] = ..., base_velocity: _Optional[_Union[_common_pb2.Vec3, _Mapping]] = ..., timing: _Optional[_Union[TickTiming, _Mapping]] = ..., command_sequence: _Optional[int] = ..., command_timed_out: _Optional[bool] = ..., ik_bounded: _Optional[bool] = ..., rejected_commands: _Optional[int] = ..., last_error: _Optional[str] = ..., terrain: _Optional[str] = ..., mode: _Optional[_Union[LoopMode, str]] = ..., base_estimate: _Optional[_Union[_common_pb2.Pose, _Mapping]] = ..., base_velocity_estimate: _Optional[_Union[_common_pb2.Twist, _Mapping]] = ..., measurement: _Optional[_Union[MeasurementStatus, _Mapping]] = ..., tick_faults: _Optional[int] = ..., last_fault: _Optional[str] = ..., ik_failed: _Optional[bool] = ..., ik_message: _Optional[str] = ..., fall_reason: _Optional[str] = ...) -> None: ...
+    support: str
+    zmp: _common_pb2.Vec3
+    zmp_margin: float
+    com: _common_pb2.Vec3
+    dcm: _common_pb2.Vec3
+    dcm_measured: _common_pb2.Vec3
+    footsteps: _containers.RepeatedCompositeFieldContainer[PlannedFootstep]
+    def __init__(self, stamp: _Optional[_Union[datetime.datetime, _timestamp_pb2.Timestamp, _Mapping]] = ..., tick: _Optional[int] = ..., time: _Optional[float] = ..., gait: _Optional[str] = ..., pending_gait: _Optional[str] = ..., stride_phase: _Optional[float] = ..., feet: _Optional[_Iterable[_Union[FootState, _Mapping]]] = ..., base: _Optional[_Union[_common_pb2.Pose, _Mapping]] = ..., base_velocity: _Optional[_Union[_common_pb2.Vec3, _Mapping]] = ..., timing: _Optional[_Union[TickTiming, _Mapping]] = ..., command_sequence: _Optional[int] = ..., command_timed_out: _Optional[bool] = ..., ik_bounded: _Optional[bool] = ..., rejected_commands: _Optional[int] = ..., last_error: _Optional[str] = ..., terrain: _Optional[str] = ..., mode: _Optional[_Union[LoopMode, str]] = ..., base_estimate: _Optional[_Union[_common_pb2.Pose, _Mapping]] = ..., base_velocity_estimate: _Optional[_Union[_common_pb2.Twist, _Mapping]] = ..., measurement: _Optional[_Union[MeasurementStatus, _Mapping]] = ..., tick_faults: _Optional[int] = ..., last_fault: _Optional[str] = ..., ik_failed: _Optional[bool] = ..., ik_message: _Optional[str] = ..., fall_reason: _Optional[str] = ..., support: _Optional[str] = ..., zmp: _Optional[_Union[_common_pb2.Vec3, _Mapping]] = ..., zmp_margin: _Optional[float] = ..., com: _Optional[_Union[_common_pb2.Vec3, _Mapping]] = ..., dcm: _Optional[_Union[_common_pb2.Vec3, _Mapping]] = ..., dcm_measured: _Optional[_Union[_common_pb2.Vec3, _Mapping]] = ..., footsteps: _Optional[_Iterable[_Union[PlannedFootstep, _Mapping]]] = ...) -> None: ...
+
+class PlannedFootstep(_message.Message):
+    __slots__ = ("frame", "position", "yaw", "time")
+    FRAME_FIELD_NUMBER: _ClassVar[int]
+    POSITION_FIELD_NUMBER: _ClassVar[int]
+    YAW_FIELD_NUMBER: _ClassVar[int]
+    TIME_FIELD_NUMBER: _ClassVar[int]
+    frame: str
+    position: _common_pb2.Vec3
+    yaw: float
+    time: float
+    def __init__(self, frame: _Optional[str] = ..., position: _Optional[_Union[_common_pb2.Vec3, _Mapping]] = ..., yaw: _Optional[float] = ..., time: _Optional[float] = ...) -> None: ...
 
 class MeasurementStatus(_message.Message):
     __slots__ = ("received", "rejected", "stale", "age", "last_error", "repeated", "out_of_order", "lost", "fused_ticks", "propagated_ticks", "latency")

@@ -20,6 +20,14 @@ mass, α of the body, world) as the wrench (m·a, I_G·α) with I_G the centroid
 
 A QP that fails is reported in :class:`FeedforwardInfo` and τ falls back to the joints' gravity
 g_joints(q) (flagged); τ is clipped to the URDF effort limits, the clipped joints counted.
+
+**Flat soles.** A foot given ``contact_points`` (a k × 3 array in its frame: a sole's corners)
+touches the ground at those points instead of its frame's origin: each corner j of stance foot i
+carries a force f_ij in its friction cone, its Jacobian is the frame's linear one moved to the
+corner, J_ij = J_i,lin − [R_i r_ij]× J_i,ang (world axes), and the balance reads
+Σ J_ij,baseᵀ f_ij = g_base + w_extra. The corners' forces are a contact wrench whose centre of
+pressure lies in the sole (f_n ≥ 0 at every corner), so a sole holds the moments two points
+cannot (the feet's ``forces`` reported are each sole's net force).
 """
 
 from __future__ import annotations
@@ -76,7 +84,10 @@ FeedforwardResult = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, Feedfo
 class Feedforward:
     """Per robot: its pinocchio Data and buffers, made once; :meth:`compute` per tick."""
 
-    def __init__(self, robot: Robot, options: FeedforwardOptions | None = None):
+    def __init__(self, robot: Robot, options: FeedforwardOptions | None = None,
+                 contact_points: list[np.ndarray] | None = None):
+        """``contact_points``: per foot (``robot.feet`` order) the points it touches the ground with,
+        k × 3 in the foot frame (a sole's corners); None: every foot touches at its frame's origin."""
         robot.require_floating("a stance-force feedforward")
         self.robot = robot
         self.options = options or FeedforwardOptions()
@@ -100,8 +111,16 @@ class Feedforward:
         iv = robot.idx_v
         self._iv = slice(int(iv[0]), int(iv[-1]) + 1) if len(iv) and np.all(np.diff(iv) == 1) else iv
         self._zero_v = np.zeros(robot.nv)
-        self._J = np.zeros((3 * self.n_feet, robot.nv))   # stacked linear Jacobians of the stance feet
-        self._A = np.zeros((6, 3 * self.n_feet))
+        if contact_points is None:
+            self.points: list[np.ndarray] | None = None
+            n_points = self.n_feet
+        else:
+            if len(contact_points) != self.n_feet:
+                raise ValueError(f"contact_points needs one array per foot ({self.n_feet})")
+            self.points = [np.asarray(p, dtype=float).reshape(-1, 3) for p in contact_points]
+            n_points = sum(len(p) for p in self.points)
+        self._J = np.zeros((3 * n_points, robot.nv))   # stacked linear Jacobians of the stance contacts
+        self._A = np.zeros((6, 3 * n_points))
 
     def compute(self, q: np.ndarray, dq: np.ndarray | None = None, contacts: Iterable[bool] | None = None,
                 normals: HasNormal | ArrayLike | None = None, base_wrench_extra: np.ndarray | None = None,
@@ -139,14 +158,16 @@ class Feedforward:
             return self._finish(tau_g, kp, kd, forces, info)
         b = gen[:6].copy()
         pin.computeJointJacobians(m, d, q)
-        J = self._J[:3 * k]
-        for j, i in enumerate(stance):
-            J[3 * j:3 * j + 3] = pin.getFrameJacobian(m, d, self.foot_ids[i], _LWA)[:3]
-        A = self._A[:, :3 * k]
+        owner = self._contact_rows(stance)
+        nc = len(owner)
+        J = self._J[:3 * nc]
+        A = self._A[:, :3 * nc]
         A[:] = J[:, :6].T
         if base_wrench_extra is not None or base_acceleration is not None:
             b += self._extra(q, base_wrench_extra, base_acceleration)
         frames = self._frames(stance, normals)
+        if self.points is not None:
+            frames = [frames[j] for j in owner]
         try:
             res = self.qp.solve(A, b, frames)
         except QPError as exc:
@@ -154,7 +175,10 @@ class Feedforward:
                                    message=f"stance-force QP failed, gravity-only feedforward: {exc}")
             return self._finish(tau_g, kp, kd, forces, info)
         tau = tau_g - J[:, self._iv].T.dot(res.forces.reshape(-1))
-        forces[stance] = res.forces
+        if self.points is None:
+            forces[stance] = res.forces
+        else:
+            np.add.at(forces, [stance[j] for j in owner], res.forces)
         e = res.residual
         fr, tr = math.sqrt(e[:3].dot(e[:3])), math.sqrt(e[3:].dot(e[3:]))
         balanced = max(fr, tr / self.length) <= o.balance_tolerance * self.weight
@@ -162,6 +186,29 @@ class Feedforward:
                                message="" if balanced else "no distribution inside the friction cones balances the "
                                                            "base; the closest one is used")
         return self._finish(tau, kp, kd, forces, info)
+
+    def _contact_rows(self, stance: list[int]) -> list[int]:
+        """Fill the stacked Jacobians of the stance contacts (``self._J``, after computeJointJacobians);
+        returns, per contact, the index into ``stance`` of its foot."""
+        m, d, J = self.model, self.data, self._J
+        if self.points is None:
+            for j, i in enumerate(stance):
+                J[3 * j:3 * j + 3] = pin.getFrameJacobian(m, d, self.foot_ids[i], _LWA)[:3]
+            return list(range(len(stance)))
+        owner: list[int] = []
+        row = 0
+        for j, i in enumerate(stance):
+            Jf = pin.getFrameJacobian(m, d, self.foot_ids[i], _LWA)
+            R = pin.updateFramePlacement(m, d, self.foot_ids[i]).rotation
+            lin, ang = Jf[:3], Jf[3:]
+            for r in self.points[i].dot(R.T):     # R r_ij, world axes
+                # J_lin − [r]× J_ang, written out ([r]× J row by row)
+                J[row] = lin[0] - (r[1] * ang[2] - r[2] * ang[1])
+                J[row + 1] = lin[1] - (r[2] * ang[0] - r[0] * ang[2])
+                J[row + 2] = lin[2] - (r[0] * ang[1] - r[1] * ang[0])
+                row += 3
+                owner.append(j)
+        return owner
 
     def _finish(self, tau: np.ndarray, kp: np.ndarray, kd: np.ndarray, forces: np.ndarray,
                 info: FeedforwardInfo) -> FeedforwardResult:

@@ -1,0 +1,590 @@
+"""The biped walking controller: base command in, a balanced two-footed gait out, once per control tick.
+
+It offers what :class:`~wbik.core.walking.controller.WalkingController` offers the streaming
+service and the simulator (``tick(dt, command, measurement)``, ``check_command``, ``set_feet``,
+``base``, ``scheduler``, ``base_target``, ``feedback``, ``q``), for a robot with two flat soles
+(:mod:`.soles`). One :meth:`BipedController.tick`:
+
+1. the command, clamped to the robot's envelope (:class:`BipedEnvelope`), ramps the base
+   integrator's velocity (acceleration-limited, :mod:`.base_command`);
+2. walk or stop: a moving command opens a walk (:mod:`.biped_gait`); a ``stand`` command stops it
+   at the next touch-down; a zero command, once the base is still and a step has brought the feet
+   back side by side, stops it too (``auto_stand``);
+3. at a lift-off, the swing foot's landing is the first footstep of :mod:`.footsteps` (planned at
+   the integrator's velocity) and its flat swing (:mod:`.sole_swing`) starts;
+4. the footsteps ahead and the phases of the gait make the ZMP plan; the pendulum (:mod:`.dcm`)
+   advances under the ZMP of the DCM tracking law, inside the support polygon shrunk by the margin;
+5. one IK step (:mod:`.biped_tracking`): soles on their stance or swing poses, the CoM on the
+   pendulum at its height, the trunk upright at the feet's heading, arms and waist at rest;
+6. with a measurement (closed loop, :mod:`.biped_feedback`), the base is estimated, the tracking
+   law reads the estimated DCM and the setpoints carry the feedforward torques of the soles'
+   contact wrenches and suggested gains.
+
+Like the quadrupeds' controller it is a pure function of its inputs and its own state.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import TypeVar
+
+import numpy as np
+import pinocchio as pin
+
+from ..estimation import BaseEstimate
+from ..measurement import Measurement
+from ..motor import MotorCommand
+from ..robot import Robot
+from .base_command import BaseCommand, BaseIntegrator, BaseLimits, BaseState
+from .biped_feedback import BipedFeedback, BipedFeedbackOptions
+from .biped_gait import BipedScheduler, BipedTiming
+from .biped_tracking import BipedIK, BipedTrackingOptions
+from .controller import WalkingState
+from .dcm import LipmPlan, ZmpPhase, phase_end_dcm, start_zmp
+from .footsteps import LEFT, RIGHT, Footstep, FootstepOptions, FootstepPlanner, compose, first_side, offsets_from_stance
+from .sole_swing import SoleSwing
+from .soles import Sole, margin, robot_soles, shrink, support_polygon
+from .terrain import FlatTerrain, Terrain
+from .tracking import StepInfo
+
+T = TypeVar("T")
+WALK_GAITS = ("walk",)   # the names a biped's command may carry besides "stand" (and none)
+
+
+@dataclass
+class BipedEnvelope:
+    """The commands a biped follows: |vy| ≤ max_vy, −max_vx_backward ≤ vx ≤ max_vx, |ωz| ≤ max_wz."""
+
+    max_vx: float = 0.4            # m/s
+    max_vx_backward: float = 0.2   # m/s
+    max_vy: float = 0.15           # m/s
+    max_wz: float = 0.5            # rad/s
+
+    def contains(self, vx: float, vy: float, wz: float, tol: float = 1e-9) -> bool:
+        return (-self.max_vx_backward - tol <= vx <= self.max_vx + tol and abs(vy) <= self.max_vy + tol
+                and abs(wz) <= self.max_wz + tol)
+
+    def clamp(self, vx: float, vy: float, wz: float) -> tuple[float, float, float]:
+        return (min(max(vx, -self.max_vx_backward), self.max_vx), min(max(vy, -self.max_vy), self.max_vy),
+                min(max(wz, -self.max_wz), self.max_wz))
+
+    def describe(self) -> str:
+        return (f"vx {-self.max_vx_backward:+.2f} to {self.max_vx:+.2f} m/s, |vy| <= {self.max_vy:.2f} m/s, "
+                f"|wz| <= {self.max_wz:.2f} rad/s")
+
+
+@dataclass
+class BipedOptions:
+    timing: BipedTiming = field(default_factory=BipedTiming)
+    envelope: BipedEnvelope = field(default_factory=BipedEnvelope)
+    apex_height: float = 0.05        # m, the sole's clearance at mid-swing
+    com_lowering: float = 0.0        # m, the walking CoM below the standing pose's
+    spacing: float | None = None     # m, the feet's lateral distance while walking (None: the standing pose's)
+    zmp_margin: float = 0.015        # m, the planned ZMP keeps this far inside the support polygon
+    dcm_gain: float = 3.0            # k (1/s) of the DCM tracking law
+    horizon: int = 4                 # footsteps planned ahead for the ZMP plan
+    max_step_adjust: float = 0.08    # m: how far a landing may move from its nominal place (step adjustment)
+    adjust_until: float = 0.75       # share of a swing after which its landing is kept
+    adjust_speed: float = 0.5        # m/s: how fast an adjusted landing may move during a swing
+    auto_stand: bool = True          # stop once still, the feet side by side
+    max_lin_acc: float = 0.2         # m/s², the base integrator's ramp (faster: the DCM cannot follow within a step)
+    max_ang_acc: float = 0.4         # rad/s²
+    footsteps: FootstepOptions = field(default_factory=FootstepOptions)
+    tracking: BipedTrackingOptions = field(default_factory=BipedTrackingOptions)
+    feedback: BipedFeedbackOptions = field(default_factory=BipedFeedbackOptions)
+
+
+@dataclass
+class BipedPlan:
+    """What a biped's tick planned (world frame; the state message reports it)."""
+
+    phase: str                       # stand, start, left, right (the stance foot of a single support), double, stop
+    zmp: np.ndarray                  # (x, y, z) the ZMP held over the tick
+    zmp_margin: float                # signed distance of the ZMP to the support polygon's edge (m)
+    com: np.ndarray                  # (x, y, z) planned
+    dcm: np.ndarray                  # (x, y, z) planned capture point
+    footsteps: list[tuple[str, np.ndarray, float, float]]  # (frame, ground position, heading, time to touch-down)
+    dcm_measured: np.ndarray | None = None  # closed loop: the estimated capture point
+
+
+@dataclass
+class BipedWalkingState(WalkingState):
+    biped: BipedPlan | None = None
+
+
+def _se3(x: float, y: float, z: float, yaw: float) -> pin.SE3:
+    c, s = math.cos(yaw), math.sin(yaw)
+    return pin.SE3(np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]), np.array([x, y, z]))
+
+
+def _yaw(R: np.ndarray) -> float:
+    return math.atan2(R[1, 0], R[0, 0])
+
+
+# Per-robot gait settings measured on the named bipeds (docs/walking-bipeds.md); other URDFs get the defaults.
+PRESETS: dict[str, dict[str, object]] = {
+    "g1": {"envelope": BipedEnvelope(0.4, 0.2, 0.15, 0.5)},
+    "talos": {"envelope": BipedEnvelope(0.3, 0.15, 0.1, 0.4), "timing": BipedTiming(0.6, 0.15, 0.8, 0.8),
+              "spacing": 0.2, "apex_height": 0.06},
+}
+
+
+def biped_options(robot: Robot) -> BipedOptions:
+    """The options a robot walks with by default: :data:`PRESETS` for the named bipeds."""
+    return BipedOptions(**PRESETS.get(robot.name, {}))  # type: ignore[arg-type]
+
+
+class BipedController:
+    def __init__(self, robot: Robot, terrain: Terrain | None = None, options: BipedOptions | None = None,
+                 start: Sequence[float] = (0.0, 0.0, 0.0)):
+        """``start`` = (x, y, yaw) of the base on the terrain."""
+        soles = robot_soles(robot)
+        if soles is None or len(soles) != 2:
+            raise ValueError(f"robot {robot.name!r} has no two flat soles: the biped gait needs them")
+        self.robot = robot
+        self.terrain = terrain or FlatTerrain()
+        self.options = o = options or biped_options(robot)
+        o.timing.validate()
+        self.n_feet = 2
+        self.can_walk = True
+        self.time = 0.0
+        m = robot.model
+        self.fk_data = m.createData()
+        self.foot_ids = [robot.frame_id(f) for f in robot.feet]
+        # sides: which of robot.feet is the left one (larger y in the standing pose)
+        q0 = robot.q_stand
+        pin.framesForwardKinematics(m, self.fk_data, q0)
+        feet0 = [self.fk_data.oMf[f] for f in self.foot_ids]
+        left = 0 if feet0[0].translation[1] >= feet0[1].translation[1] else 1
+        self.side_foot = [left, 1 - left]                  # side → index into robot.feet
+        self.soles: list[Sole] = [soles[self.side_foot[s]] for s in (LEFT, RIGHT)]
+        feet_xy = np.array([feet0[self.side_foot[s]].translation[:2] for s in (LEFT, RIGHT)])
+        feet_yaw = [_yaw(feet0[self.side_foot[s]].rotation) for s in (LEFT, RIGHT)]
+        offsets = offsets_from_stance(feet_xy, feet_yaw, q0[:2], 0.0, o.spacing)
+        self.planner = FootstepPlanner(offsets, [s.box[:4] for s in self.soles], o.footsteps)
+
+        # heights: the CoM and the base above the soles in the standing pose
+        pin.centerOfMass(m, self.fk_data, q0)
+        com0 = self.fk_data.com[0].copy()
+        sole_z = float(np.mean([feet0[self.side_foot[s]].translation[2] - self.soles[s].depth for s in (LEFT, RIGHT)]))
+        self.com_height = float(com0[2] - sole_z) - o.com_lowering
+        self.stand_height = float(q0[2] - sole_z)
+        self.com_offset = com0[:2] - q0[:2]                # CoM − base in the base's heading frame (yaw 0)
+        self.mass = float(pin.computeTotalMass(m))
+
+        limits = BaseLimits(max_vx=max(o.envelope.max_vx, o.envelope.max_vx_backward), max_vy=o.envelope.max_vy,
+                            max_wz=o.envelope.max_wz, max_lin_acc=o.max_lin_acc, max_ang_acc=o.max_ang_acc,
+                            height_range=(self.stand_height - 0.1 * self.com_height, self.stand_height))
+        self.base = BaseIntegrator(limits, BaseState(x=start[0], y=start[1], yaw=start[2], height=self.stand_height),
+                                   self.stand_height)
+        self.scheduler = BipedScheduler(o.timing)
+        frame0 = (float(start[0]), float(start[1]), float(start[2]))
+        self.stance = [Footstep(s, *compose(frame0, offsets[s])) for s in (LEFT, RIGHT)]
+        self.swing: SoleSwing | None = None
+        self.swing_target: Footstep | None = None
+        self._dt = 0.002
+        self._centres: dict[Footstep, np.ndarray] = {}
+        self._betas: dict[tuple[float, ...], float] = {}
+        centre = self._stance_midpoint()
+        self.lipm = LipmPlan(centre, self.com_height, o.dcm_gain, o.zmp_margin, float(-m.gravity.linear[2]))
+        self._start_zmp: np.ndarray | None = None   # the ZMP a walk starts from (dcm.start_zmp)
+        self._stop_from: np.ndarray | None = None    # the ZMP a stop starts from
+        self.tracker = BipedIK(robot, o.tracking)
+        self.feedback = BipedFeedback(robot, self.soles, self.side_foot, self.com_height, o.feedback)
+        self._plan: BipedPlan | None = None
+        self.sole_targets = self._sole_poses(0.0)[0]
+        self.com_target = self._com_target()
+        self.base_target = self._base_pose()
+        self.q = self.tracker.settle(q0.copy(), self._feet_order(self.sole_targets), self.com_target, self.base_target)
+        self.last_step = StepInfo()
+
+    # -- geometry -------------------------------------------------------------------------------
+    def _ground(self, x: float, y: float) -> float:
+        return self.terrain.height(x, y)
+
+    def _sole_center(self, step: Footstep) -> np.ndarray:
+        """The centre of ``step``'s sole on the ground (memoised: a tick asks for each several times)."""
+        c = self._centres.get(step)
+        if c is None:
+            if len(self._centres) > 64:
+                self._centres.clear()
+            c = self._centres[step] = self.soles[step.side].world_center(step.x, step.y, step.yaw)
+        return c
+
+    def _stance_midpoint(self) -> np.ndarray:
+        out: np.ndarray = 0.5 * (self._sole_center(self.stance[LEFT]) + self._sole_center(self.stance[RIGHT]))
+        return out
+
+    def _feet_order(self, by_side: list[T]) -> list[T]:
+        """Per-side values → robot.feet order."""
+        return [by_side[0], by_side[1]] if self.side_foot[LEFT] == 0 else [by_side[1], by_side[0]]
+
+    def _sole_pose(self, step: Footstep) -> pin.SE3:
+        return _se3(step.x, step.y, self._ground(step.x, step.y) + self.soles[step.side].depth, step.yaw)
+
+    def _sole_poses(self, t_swing: float) -> tuple[list[pin.SE3], list[np.ndarray]]:
+        """Per side: the foot frame's pose target, and its linear velocity, at ``t_swing`` into the swing."""
+        poses, vels = [], []
+        sw = self.scheduler.swing
+        for s in (LEFT, RIGHT):
+            if s == sw and self.swing is not None:
+                p, yaw, v, _ = self.swing.evaluate(t_swing)
+                poses.append(_se3(p[0], p[1], p[2], yaw))
+                vels.append(v)
+            else:
+                poses.append(self._sole_pose(self.stance[s]))
+                vels.append(np.zeros(3))
+        return poses, vels
+
+    def _heading(self, poses: list[pin.SE3]) -> float:
+        a, b = _yaw(poses[0].rotation), _yaw(poses[1].rotation)
+        return a + 0.5 * math.remainder(b - a, math.tau)
+
+    def _com_target(self) -> np.ndarray:
+        c = self.lipm.c
+        ground = self._ground(*self._stance_midpoint())
+        dh = self.base.state.height - self.stand_height
+        return np.array([c[0], c[1], ground + self.com_height + dh])
+
+    def _base_pose(self) -> pin.SE3:
+        b = self.base.state
+        yaw = self._heading(self.sole_targets)
+        cy, sy = math.cos(yaw), math.sin(yaw)
+        off = self.com_offset
+        x = self.com_target[0] - (cy * off[0] - sy * off[1])
+        y = self.com_target[1] - (sy * off[0] + cy * off[1])
+        z = self._ground(*self._stance_midpoint()) + b.height
+        R = pin.rpy.rpyToMatrix(0.0, 0.0, yaw).dot(pin.rpy.rpyToMatrix(b.roll, b.pitch, 0.0))
+        return pin.SE3(R, np.array([x, y, z]))
+
+    # -- commands -------------------------------------------------------------------------------
+    def check_command(self, cmd: BaseCommand) -> None:
+        """Raise ValueError for a command this biped does not follow: a quadruped's gait, or a
+        velocity outside its envelope."""
+        if cmd.gait not in (None, "", "stand", *WALK_GAITS):
+            raise ValueError(f"robot {self.robot.name!r} is a biped: gait {cmd.gait!r} is for four legs (use "
+                             "'walk', 'stand' or none)")
+        env = self.options.envelope
+        if not env.contains(cmd.vx, cmd.vy, cmd.wz):
+            raise ValueError(f"command (vx {cmd.vx:g}, vy {cmd.vy:g}, wz {cmd.wz:g}) is outside robot "
+                             f"{self.robot.name!r}'s walking envelope: {env.describe()}")
+
+    def set_gait(self, name: str) -> None:
+        """``walk`` steps (in place at a zero command, with auto_stand off); ``stand`` stops at the next touch-down."""
+        if name == "stand":
+            self.scheduler.request_stop()
+        elif name in WALK_GAITS:
+            self._request_walk(self.base.state)
+        else:
+            raise ValueError(f"robot {self.robot.name!r} is a biped: use gait 'walk' or 'stand', not {name!r}")
+
+    def set_feet(self, targets: dict[str, np.ndarray] | None) -> None:
+        """Direct foot targets are not offered for bipeds yet: an empty request is accepted, any
+        other raises ValueError."""
+        if targets:
+            raise ValueError(f"robot {self.robot.name!r} is a biped: direct foot targets are not supported; "
+                             "send base commands")
+
+    def _request_walk(self, b: BaseState) -> None:
+        sch = self.scheduler
+        if sch.phase == "stand":
+            sch.request_walk(first_side(b.vy, b.wz))
+            self._start_zmp = None
+        else:
+            sch.request_walk(first_side(b.vy, b.wz))
+
+    def _update_requests(self, cmd: BaseCommand, b: BaseState) -> None:
+        sch = self.scheduler
+        still = abs(b.vx) + abs(b.vy) + abs(b.wz) <= 1e-6
+        if cmd.gait == "stand":
+            if sch.walking and not sch.stopping:
+                sch.request_stop()
+            return
+        if not cmd.is_zero or not still or (cmd.gait in WALK_GAITS and not self.options.auto_stand):
+            if not sch.walking or sch.stopping:
+                self._request_walk(b)
+            return
+        # still and commanded to stay: stop after the next step, decided in double support (the step's
+        # whole swing then plans toward the stop), once a step has brought the feet back side by side
+        if self.options.auto_stand and sch.phase == "double" and not sch.stopping:
+            a, b_ = self.stance[LEFT], self.stance[RIGHT]
+            if self.planner.is_nominal(a, b_, tol=0.02, yaw_tol=0.03):
+                sch.request_stop()
+
+    # -- the plan ---------------------------------------------------------------------------
+    def _velocity(self) -> tuple[float, float, float]:
+        b = self.base.state
+        return (b.vx, b.vy, b.wz)
+
+    def _future(self, dcm: np.ndarray) -> list[Footstep]:
+        """The footsteps after the current stance at the integrator's velocity; in single support,
+        with the swing's landing (and those after it) adjusted to the DCM (``dcm``, the plan's or
+        the measured one) until ``adjust_until`` of the swing."""
+        sch = self.scheduler
+        o = self.options
+        v = self._velocity()
+        T = o.timing.step
+        if sch.phase == "start":
+            return self.planner.plan(self.stance[sch.support], sch.first, v, T, o.horizon)
+        if sch.phase == "double":
+            return self.planner.plan(self.stance[sch.support], 1 - sch.support, v, T, 1 if sch.stopping else o.horizon)
+        if sch.phase != "single" or self.swing_target is None:
+            return []
+        n = 1 if sch.stopping else o.horizon
+        support = self.stance[sch.support]
+        if sch.t >= o.adjust_until * o.timing.single_support:
+            return [self.swing_target, *self.planner.plan(self.swing_target, sch.support, v, T, n - 1)]
+        nominal = self.planner.plan(support, 1 - sch.support, v, T, n)
+        delta = self._adjustment(nominal, dcm)
+        if not delta.any():
+            steps = nominal
+        else:
+            first = self.planner.landing(support, (nominal[0].x + delta[0], nominal[0].y + delta[1],
+                                                   nominal[0].yaw), nominal[0].side, frame_given=False)
+            steps = [first, *(Footstep(f.side, f.x + delta[0], f.y + delta[1], f.yaw) for f in nominal[1:])]
+        landing = self._rate_limited(steps[0])
+        steps[0] = landing
+        if landing != self.swing_target and self.swing is not None:
+            self.swing.retarget(self._sole_pose(landing).translation, landing.yaw)
+            self.swing_target = landing
+        return steps
+
+    def _rate_limited(self, landing: Footstep) -> Footstep:
+        """``landing`` no further than ``adjust_speed``·dt from the swing's current one (no foot jumps in the air)."""
+        cur = self.swing_target
+        if cur is None:
+            return landing
+        dx, dy = landing.x - cur.x, landing.y - cur.y
+        n = math.hypot(dx, dy)
+        step = self.options.adjust_speed * self._dt
+        if n <= step:
+            return landing
+        return Footstep(landing.side, cur.x + dx * step / n, cur.y + dy * step / n, landing.yaw)
+
+    def _adjustment(self, nominal: list[Footstep], dcm: np.ndarray) -> np.ndarray:
+        """δ (x, y): the shift of every footstep ahead that makes the plan's DCM at this touch-down
+        the one the robot reaches with the ZMP held on the stance sole's centre,
+
+            ξ_T = p_c + (ξ − p_c)·e^{ωτ},   δ = (ξ_T − ξ_T,ref) / β,
+
+        ξ_T,ref the reference at touch-down for the nominal footsteps and β its sensitivity to a
+        uniform shift of them (the double support after touch-down starts from p_c, which stays);
+        bounded by ``max_step_adjust``."""
+        w = self.lipm.omega
+        sch = self.scheduler
+        phases = self._phases(nominal)
+        xi_ref = phase_end_dcm(phases, w)
+        key = tuple(ph.duration for ph in phases[1:])   # β depends on the timing ahead only
+        beta = self._betas.get(key)
+        if beta is None:
+            unit = [Footstep(f.side, f.x + 1.0, f.y, f.yaw) for f in nominal]
+            beta = self._betas[key] = float(phase_end_dcm(self._phases(unit), w)[0] - xi_ref[0])
+        p_c = phases[0].end
+        xi_T = p_c + (dcm - p_c) * math.exp(w * sch.remaining)
+        if beta <= 1e-6:
+            return np.zeros(2)
+        delta: np.ndarray = (xi_T - xi_ref) / beta
+        n = float(np.linalg.norm(delta))
+        limit = self.options.max_step_adjust
+        if n > limit:
+            delta *= limit / n
+        if n < 1e-9:
+            return np.zeros(2)
+        return delta
+
+    def _phases(self, future: list[Footstep]) -> list[ZmpPhase]:
+        """The ZMP plan from now (``phases[0]`` the current phase): a single support on the stance
+        sole and a double support to the next sole per footstep ahead, the last double support a
+        stop between the last two feet, then standing there."""
+        sch, t = self.scheduler, self.options.timing
+        centre = {s: self._sole_center(self.stance[s]) for s in (LEFT, RIGHT)}
+        if sch.phase == "stand":
+            mid = self._stance_midpoint()
+            return [ZmpPhase(math.inf, mid, mid)]
+        if sch.phase == "stop":
+            # the weight goes between the feet within a double support's time, then the robot settles there
+            mid = self._stance_midpoint()
+            if sch.t >= t.double_support:
+                return [ZmpPhase(math.inf, mid, mid)]
+            p0 = self._stop_from if self._stop_from is not None else centre[1 - sch.support]
+            return [ZmpPhase(t.double_support, p0, mid), ZmpPhase(math.inf, mid, mid)]
+        out: list[ZmpPhase] = []
+        last = centre[sch.support]
+        if sch.phase == "start":
+            p0 = self._start_zmp if self._start_zmp is not None else self._stance_midpoint()
+            out.append(ZmpPhase(t.start, p0, last))
+        elif sch.phase == "double":
+            out.append(ZmpPhase(t.double_support, centre[1 - sch.support], last))
+        n = len(future)
+        for k, step in enumerate(future):
+            out.append(ZmpPhase(t.single_support, last, last))
+            nxt = self._sole_center(step)
+            if k < n - 1:
+                out.append(ZmpPhase(t.double_support, last, nxt))
+                last = nxt
+            else:
+                mid = 0.5 * (last + nxt)
+                out.append(ZmpPhase(t.double_support, last, mid))
+                last = mid
+        out.append(ZmpPhase(math.inf, last, last))
+        return out
+
+    def _support(self) -> np.ndarray:
+        """The support polygon now, shrunk by the margin."""
+        sch = self.scheduler
+        if sch.phase == "single":
+            s = self.stance[sch.support]
+            poly = self.soles[s.side].world_corners(s.x, s.y, s.yaw)
+        else:
+            poly = support_polygon(self.soles, [self.stance[LEFT].pose, self.stance[RIGHT].pose])
+        return poly
+
+    # -- the tick -------------------------------------------------------------------------------
+    def tick(self, dt: float, command: BaseCommand | None = None,
+             measurement: Measurement | None = None) -> BipedWalkingState:
+        if not (dt > 0 and math.isfinite(dt)):
+            raise ValueError(f"dt must be positive and finite, got {dt!r}")
+        o, sch = self.options, self.scheduler
+        cmd = command or BaseCommand()
+        vx, vy, wz = o.envelope.clamp(cmd.vx, cmd.vy, cmd.wz) if cmd.gait != "stand" else (0.0, 0.0, 0.0)
+        if sch.phase in ("stop", "stand") and cmd.gait == "stand":
+            vx = vy = wz = 0.0
+        cmd_c = BaseCommand(vx, vy, wz, cmd.height, cmd.roll, cmd.pitch, cmd.gait)
+        self.time += dt
+        self._dt = dt
+        est = None
+        if measurement is not None:
+            est = self.feedback.estimate_base(measurement, dt, sch, self.terrain)
+            self.feedback.anchor(self.lipm, dt)
+        b = self.base.step(dt, cmd_c)
+        self._update_requests(cmd_c, b)
+
+        # gait events
+        ev = sch.step(dt)
+        if ev.touch_down is not None and self.swing_target is not None:
+            landed = self.swing_target
+            if est is not None and o.feedback.measured_footholds:
+                landed = self.feedback.measured_footstep(landed, est)
+            self.stance[ev.touch_down] = landed
+            self.swing, self.swing_target = None, None
+        if ev.lift_off is not None:
+            side = ev.lift_off
+            support = self.stance[1 - side]
+            target = self.planner.plan(support, side, self._velocity(), o.timing.step, 1)[0]
+            start = self.stance[side]
+            p0 = self._sole_pose(start).translation
+            p1 = self._sole_pose(target).translation
+            self.swing = SoleSwing(p0, start.yaw, p1, target.yaw, o.timing.single_support, o.apex_height)
+            self.swing_target = target
+
+        # the ZMP plan and the pendulum
+        if sch.phase != "stop":
+            self._stop_from = None
+        elif self._stop_from is None:
+            self._stop_from = self.lipm.zmp.copy()  # where the weight is when the stop begins
+        dcm_in = self.feedback.dcm() if est is not None else None
+        future = self._future(self.lipm.dcm if dcm_in is None else dcm_in)
+        phases = self._phases(future)
+        if sch.phase == "start" and self._start_zmp is None:
+            xi_T = phase_end_dcm(phases, self.lipm.omega)
+            p1 = phases[0].end
+            self._start_zmp = start_zmp(self.lipm.dcm, p1, xi_T, o.timing.start, self.lipm.omega)
+            phases[0] = ZmpPhase(phases[0].duration, self._start_zmp, p1)
+        if sch.phase == "stand":
+            self._start_zmp = None
+        poly = self._support()
+        allowed = shrink(poly, o.zmp_margin)
+        p = self.lipm.zmp_command(phases, sch.t, allowed, dcm_in)
+        sole_prev, com_prev, base_prev = self.sole_targets, self.com_target, self.base_target
+        self.lipm.advance(dt, p)
+
+        # targets at t + dt
+        t_sw = sch.t if sch.phase == "single" else 0.0
+        self.sole_targets, vels = self._sole_poses(t_sw)
+        self.com_target = self._com_target()
+        self.base_target = self._base_pose()
+        b.x, b.y, b.yaw = float(self.base_target.translation[0]), float(self.base_target.translation[1]), \
+            self._heading(self.sole_targets)
+
+        contacts_side = sch.contacts
+        contacts = [contacts_side[LEFT], contacts_side[RIGHT]] if self.side_foot[LEFT] == 0 else \
+            [contacts_side[RIGHT], contacts_side[LEFT]]
+        q_from = self.q
+        q_prev = self.q
+        q_next, self.last_step = self.tracker.step(
+            q_from, dt, self._feet_order(sole_prev), self._feet_order(self.sole_targets), com_prev,
+            self.com_target, base_prev, self.base_target, contacts)
+        if self.last_step.failed:
+            q_next = q_prev
+        self.q = q_next
+        motor, ff_status = self._motor(q_prev, dt, contacts, measurement, est, p)
+        self._plan = self._report(p, poly, future)
+        return self._state(contacts, vels, motor, est, ff_status)
+
+    def _motor(self, q_prev: np.ndarray, dt: float, contacts: list[bool], measurement: Measurement | None,
+               est: BaseEstimate | None, zmp: np.ndarray) -> tuple[MotorCommand, str]:
+        r = self.robot
+        joints = self.q[r.idx_q]
+        dq = (joints - q_prev[r.idx_q]) / dt
+        if measurement is None or est is None or not self.options.feedback.feedforward:
+            zero = np.zeros(r.n_joints)
+            return MotorCommand(joints.copy(), dq, zero, zero.copy(), zero.copy()), ""
+        tau, kp, kd, status = self.feedback.torques(contacts, self.lipm, zmp, float(self.com_target[2]),
+                                                    self.base_target)
+        return MotorCommand(joints.copy(), dq, kp, kd, tau), status
+
+    def _report(self, p: np.ndarray, poly: np.ndarray, future: list[Footstep]) -> BipedPlan:
+        sch = self.scheduler
+        ground = self._ground(float(p[0]), float(p[1]))
+        phase = sch.phase
+        if phase == "single":
+            phase = "left" if sch.support == LEFT else "right"
+        steps = []
+        t = self.options.timing
+        if sch.phase == "single":
+            first = sch.remaining
+        elif sch.phase == "double":
+            first = sch.remaining + t.single_support
+        elif sch.phase == "start":
+            first = sch.remaining + t.single_support
+        else:
+            first = 0.0
+        for k, st in enumerate(future):
+            pos = np.array([st.x, st.y, self._ground(st.x, st.y)])
+            steps.append((self.robot.feet[self.side_foot[st.side]], pos, st.yaw, first + k * t.step))
+        c = self.com_target
+        xi = self.lipm.dcm
+        return BipedPlan(phase, np.array([p[0], p[1], ground]), margin(p, poly), c.copy(),
+                         np.array([xi[0], xi[1], ground]), steps,
+                         None if self.feedback.last_dcm is None else
+                         np.array([*self.feedback.last_dcm, ground]))
+
+    def _state(self, contacts: list[bool], vels_side: list[np.ndarray], motor: MotorCommand | None,
+               est: BaseEstimate | None, ff_status: str) -> BipedWalkingState:
+        r = self.robot
+        m, d, place = r.model, self.fk_data, pin.updateFramePlacement
+        pin.forwardKinematics(m, d, self.q)
+        feet = np.array([place(m, d, f).translation for f in self.foot_ids])
+        targets = np.array([p.translation for p in self._feet_order(self.sole_targets)])
+        vels = np.array(self._feet_order(vels_side))
+        quat = pin.Quaternion(self.base_target.rotation).coeffs().copy()
+        b, sch = self.base.state, self.scheduler
+        phases_side = sch.leg_phases()
+        progress_side = [sch.swing_progress(s) for s in (LEFT, RIGHT)]
+        order = self.side_foot
+        leg_phases = [0.0, 0.0]
+        progress = [1.0, 1.0]
+        for s in (LEFT, RIGHT):
+            leg_phases[order[s]] = phases_side[s]
+            progress[order[s]] = progress_side[s]
+        stride = 0.0 if sch.gait.is_stand else (sch.time - sch.touchdown_time[LEFT]) / sch.gait.period % 1.0
+        return BipedWalkingState(
+            time=self.time, q=self.q.copy(), joints=self.q[r.idx_q].copy(),
+            base_position=self.base_target.translation.copy(), base_quat_xyzw=quat,
+            base_velocity=np.array([b.vx, b.vy, b.wz]), feet_targets=targets, feet_velocities=vels,
+            feet_positions=feet, contacts=list(contacts), leg_phases=leg_phases, swing_progress=progress,
+            gait=sch.gait.name, stride_phase=stride, step=self.last_step, motor=motor,
+            closed_loop=est is not None, estimate=est, feedforward_status=ff_status, biped=self._plan,
+        )

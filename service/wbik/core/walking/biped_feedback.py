@@ -1,0 +1,167 @@
+"""Closing a biped's walking loop on the measured robot: estimate, the measured DCM, sole feedforward.
+
+Given a :class:`~wbik.core.measurement.Measurement` every tick, the biped controller
+
+1. estimates the base (:class:`~wbik.core.estimation.BaseEstimator`; the stance soles do not roll,
+   so the filter tracks the foot frames, which stand ``depth`` above the ground);
+2. computes the robot's centre of mass c and its velocity ċ (pinocchio, at the estimated base and
+   the encoders) and its DCM ξ = c + ċ/ω, which the pendulum's tracking law reads instead of the
+   plan's own (:meth:`dcm`): a push or a model error moves the planned ZMP, within the supports,
+   the way that brings the robot's DCM back onto the plan. The plan's CoM is pulled toward the
+   measured one with time constant ``com_tau`` (and never further than ``max_com_offset``), so plan
+   and robot cannot drift apart;
+3. lands a foot where it is measured at touch-down (``measured_footholds``);
+4. feeds forward τ = gravity + the soles' contact forces (:class:`~wbik.core.dynamics.Feedforward`
+   with each sole's corners as contact points) for the pendulum's CoM acceleration
+   a = ω²(c − p) at the planned ZMP p (horizontal; the height and the trunk's attitude by a PD),
+   with stance and swing gains (:class:`~wbik.core.dynamics.JointGains`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING, TypeVar
+
+import numpy as np
+import pinocchio as pin
+
+from ..dynamics import Feedforward, FeedforwardOptions, GainOptions
+from ..estimation import BaseEstimate, BaseEstimator, EstimatorOptions
+from ..estimation.contact_trust import planned_progress
+from ..measurement import Measurement
+from ..robot import Robot
+from .footsteps import LEFT, RIGHT, Footstep
+from .soles import Sole
+from .terrain import Terrain
+
+if TYPE_CHECKING:
+    from .biped_gait import BipedScheduler
+    from .dcm import LipmPlan
+
+_T = TypeVar("_T")
+
+
+@dataclass
+class BipedFeedbackOptions:
+    dcm_feedback: bool = True          # the tracking law reads the measured DCM (else the plan's)
+    com_tau: float = 0.5               # s: the plan's CoM pulled toward the measured one (0: never)
+    max_com_offset: float = 0.03       # m: largest |plan − measured| CoM in the plane
+    measured_footholds: bool = True    # a landed foot stands where it is measured
+    feedforward: bool = True           # send τ = gravity + the soles' contact forces
+    kp_height: float = 100.0           # s⁻², the CoM height's PD in the feedforward
+    kd_height: float = 20.0
+    kp_attitude: float = 100.0         # s⁻², the trunk's attitude
+    kd_attitude: float = 20.0
+    estimator: EstimatorOptions = field(default_factory=EstimatorOptions)
+    forces: FeedforwardOptions = field(default_factory=lambda: FeedforwardOptions(
+        gains=GainOptions(stance_kp=100.0, stance_kd=3.0, swing_kp=100.0, swing_kd=3.0)))
+
+
+class BipedFeedback:
+    """The closed-loop state of one biped controller (see the module docstring)."""
+
+    def __init__(self, robot: Robot, soles: list[Sole], side_foot: list[int], com_height: float,
+                 options: BipedFeedbackOptions | None = None):
+        self.robot = robot
+        self.options = o = options or BipedFeedbackOptions()
+        self.soles, self.side_foot = soles, side_foot
+        self.omega = math.sqrt(-float(robot.model.gravity.linear[2]) / com_height)
+        depth = float(np.mean([s.depth for s in soles]))
+        est = o.estimator
+        if est.foot_height_offset == 0.0 and est.foot_radius == 0.0:
+            est = replace(est, foot_height_offset=depth)
+        self._estimator_options = est
+        self.estimator = BaseEstimator(robot, est)
+        # the corners of each sole, in robot.feet order, as the feedforward's contact points
+        by_foot: list[np.ndarray] = [np.zeros((0, 3)), np.zeros((0, 3))]
+        for s in (LEFT, RIGHT):
+            sole = soles[s]
+            by_foot[side_foot[s]] = np.column_stack([sole.corners, np.full(len(sole.corners), -sole.depth)])
+        self.feedforward = Feedforward(robot, o.forces, by_foot)
+        self.data = robot.model.createData()
+        self.estimate: BaseEstimate | None = None
+        self.last_dcm: np.ndarray | None = None
+        self.com = np.zeros(3)
+        self.com_velocity = np.zeros(3)
+        self._q: np.ndarray | None = None
+
+    def reset(self, initial_xy: tuple[float, float] | None = None) -> None:
+        """Start the estimate again (measurements resumed after a gap), at ``initial_xy`` when given."""
+        opts = self._estimator_options
+        if initial_xy is not None:
+            opts = replace(opts, initial_xy=(float(initial_xy[0]), float(initial_xy[1])))
+        self.estimator = BaseEstimator(self.robot, opts)
+        self.estimate = None
+        self.last_dcm = None
+
+    def _feet(self, per_side: list[_T]) -> list[_T]:
+        """Per-side values → robot.feet order."""
+        return [per_side[0], per_side[1]] if self.side_foot[LEFT] == 0 else [per_side[1], per_side[0]]
+
+    def estimate_base(self, measurement: Measurement, dt: float, scheduler: BipedScheduler,
+                      terrain: Terrain | None) -> BaseEstimate:
+        contacts = self._feet(scheduler.contacts)
+        phases = self._feet(scheduler.leg_phases())
+        progress = planned_progress(scheduler.gait, phases, contacts)
+        est = self.estimator.update(measurement, dt, contacts, progress, terrain)
+        self.estimate = est
+        r, m, d = self.robot, self.robot.model, self.data
+        q = r.clip(r.make_q(est.position, est.quat_xyzw, np.asarray(measurement.joint_positions, dtype=float)))
+        v = np.zeros(r.nv)
+        R = est.rotation
+        v[0:3] = R.T.dot(est.linear_velocity)
+        v[3:6] = est.angular_velocity
+        dq = measurement.joint_velocities
+        if dq is not None:
+            v[r.idx_v] = dq
+        pin.centerOfMass(m, d, q, v)
+        self.com, self.com_velocity = d.com[0].copy(), d.vcom[0].copy()
+        self._q = q
+        self.last_dcm = self.com[:2] + self.com_velocity[:2] / self.omega
+        return est
+
+    def dcm(self) -> np.ndarray | None:
+        """The measured DCM (x, y) for the tracking law, when the options use it."""
+        return self.last_dcm if self.options.dcm_feedback else None
+
+    def anchor(self, lipm: LipmPlan, dt: float) -> None:
+        """Pull the plan's CoM toward the measured one (``com_tau``), within ``max_com_offset``."""
+        o = self.options
+        if self.last_dcm is None:
+            return
+        c = self.com[:2]
+        if o.com_tau > 0:
+            a = 1.0 - math.exp(-dt / o.com_tau)
+            lipm.c = lipm.c + a * (c - lipm.c)
+        off = lipm.c - c
+        n = float(np.linalg.norm(off))
+        if n > o.max_com_offset:
+            lipm.c = c + off * (o.max_com_offset / n)
+
+    def measured_footstep(self, planned: Footstep, est: BaseEstimate) -> Footstep:
+        """The landed foot where the measured joints put it: position and heading."""
+        foot = self.side_foot[planned.side]
+        p = est.feet_kinematic[foot]
+        yaw = planned.yaw
+        if self._q is not None:   # the frames of the last estimate_base (centerOfMass ran the kinematics)
+            fid = self.robot.frame_id(self.robot.feet[foot])
+            R = pin.updateFramePlacement(self.robot.model, self.data, fid).rotation
+            yaw = math.atan2(R[1, 0], R[0, 0])
+        return Footstep(planned.side, float(p[0]), float(p[1]), yaw)
+
+    def torques(self, contacts: list[bool], lipm: LipmPlan, zmp: np.ndarray, com_height_target: float,
+                base_target: pin.SE3) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
+        """(tau, kp, kd, status) at the measured configuration for the pendulum's acceleration at ``zmp``."""
+        o, est = self.options, self.estimate
+        if est is None or self._q is None:
+            raise RuntimeError("torques() needs an estimate: estimate_base() comes first")
+        w2 = self.omega * self.omega
+        a = np.zeros(6)
+        a[0:2] = w2 * (self.com[:2] - zmp)
+        a[2] = o.kp_height * (com_height_target - self.com[2]) - o.kd_height * self.com_velocity[2]
+        R = est.rotation
+        e_R = pin.log3(base_target.rotation.dot(R.T))
+        a[3:6] = o.kp_attitude * e_R - o.kd_attitude * R.dot(est.angular_velocity)
+        tau, kp, kd, _, info = self.feedforward.compute(self._q, None, contacts, None, None, a)
+        return tau, kp, kd, info.status
