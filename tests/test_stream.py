@@ -147,63 +147,65 @@ def test_the_swing_apex_default_is_one_number():
     assert p.parse_args([]).apex == StreamOptions().apex_height == WalkingOptions().apex_height
 
 
-def test_a_biped_stands_balances_and_refuses_to_walk(router, tmp_path):
-    """Talos (two feet) streams: it stands on both feet and follows a posture command; a velocity
-    command is refused with the controller's own reason, counted, and logged on cmd/base/rejected."""
+def test_a_biped_walks_refuses_what_it_cannot_follow_and_stops_on_the_timeout(router, tmp_path):
+    """Talos streams its biped gait: a velocity command walks it (single and double supports, the
+    ZMP inside the support with the plan's margin, footsteps ahead); a four-legged gait and a
+    velocity outside its envelope are refused with the controller's own reasons, counted, and
+    logged on cmd/base/rejected; when the commands stop it stops in double support."""
     from wbik.core import load_robot
-    from wbik.core.walking import BaseCommand, WalkingController
+    from wbik.core.walking import BaseCommand
+    from wbik.core.walking.factory import make_controller
 
-    with pytest.raises(ValueError) as refused:
-        WalkingController(load_robot("talos")).check_command(BaseCommand(vx=0.2))
-    reason = str(refused.value)
+    ctl = make_controller(load_robot("talos"))
+    reasons = []
+    for bad in (BaseCommand(gait="trot"), BaseCommand(vx=0.9)):
+        with pytest.raises(ValueError) as refused:
+            ctl.check_command(bad)
+        reasons.append(str(refused.value))
     path = tmp_path / "talos.mcap"
     app = ServiceApp(AppOptions(robot="talos", zenoh=ZenohOptions(mode="peer", connect=[router]),
                                 log_path=str(path), log_visuals=False,
-                                stream=StreamOptions(rate=200.0, cmd_timeout=1.0, idle_rate=0)))
+                                stream=StreamOptions(rate=200.0, cmd_timeout=0.3, idle_rate=0)))
     session = zenoh.open(ZenohOptions(mode="client", connect=[router]).to_config())
     try:
         states = Collector(session, "wbik/talos/state", stream_pb2.RobotState)
         first = states.wait(lambda m: True, 30.0)
-        assert first is not None and first.gait == "stand" and [f.contact for f in first.feet] == [True, True]
+        assert first is not None and first.support == "stand" and [f.contact for f in first.feet] == [True, True]
         pub = session.declare_publisher("wbik/talos/cmd/base")
         # the stream's subscriber is known: nothing sent is lost
         assert wait_until(lambda: pub.matching_status.matching, 30.0)
-        walk = [stream_pb2.BaseCommand(sequence=1, vx=0.2), stream_pb2.BaseCommand(sequence=2, wz=0.3),
-                stream_pb2.BaseCommand(sequence=3, gait="trot")]
-        for m in walk:
+        refused = [stream_pb2.BaseCommand(sequence=1, gait="trot"), stream_pb2.BaseCommand(sequence=2, vx=0.9)]
+        for m in refused:
             pub.put(m.SerializeToString())
-        s = states.wait(lambda m: m.rejected_commands == 3, 30.0)
+        s = states.wait(lambda m: m.rejected_commands == 2, 30.0)
         assert s is not None, states.latest()
-        assert s.last_error == reason and s.tick_faults == 0
-        lower = stream_pb2.BaseCommand(sequence=9, height=0.9 * app.stream.controller.stand_height)  # posture: followed
-        z0 = s.base.position.z
-        deadline = time.monotonic() + 30.0
-        s = None
-        while time.monotonic() < deadline and s is None:
-            pub.put(lower.SerializeToString())
-            s = states.wait(
-                lambda m: (
-                    m.command_sequence == 9 and m.base.position.z < z0 - 0.05 * app.stream.controller.stand_height
-                ),
-                0.2,
-            )
+        assert s.last_error == reasons[1] and s.tick_faults == 0 and s.support == "stand"
+        walk = stream_pb2.BaseCommand(sequence=3, vx=0.2)
+        deadline = time.monotonic() + 60.0
+        seen = set()
+        margin = app.stream.controller.options.zmp_margin
+        while time.monotonic() < deadline and not {"left", "right", "double"} <= seen:
+            pub.put(walk.SerializeToString())
+            m = states.wait(lambda m: m.command_sequence == 3, 0.05)
+            if m is not None:
+                seen.add(m.support)
+                if m.support in ("left", "right"):
+                    assert m.zmp_margin >= margin - 1e-9 and len(m.footsteps) >= 1
+                    assert [f.contact for f in m.feet].count(True) == 1 and m.base_velocity.x > 0
+        assert {"left", "right", "double"} <= seen, seen
+        s = states.wait(lambda m: m.command_timed_out and m.support == "stand", 60.0)  # commands stopped
         assert s is not None, states.latest()
-        assert (
-            s.gait == "stand"
-            and all(f.contact for f in s.feet)
-            and s.base_velocity.x == 0.0
-            and s.base_velocity.z == 0.0
-        )
-        assert s.rejected_commands == 3 and not s.ik_failed
+        assert all(f.contact for f in s.feet) and s.base_velocity.x == 0.0 and not s.ik_failed
+        assert s.base.position.x > 0.05 and s.rejected_commands == 2 and s.tick_faults == 0
     finally:
         session.close()
         app.close()
     rejected = [m for m in read_log(path).messages if m.topic == "/wbik/talos/cmd/base/rejected"]
     recs = [log_pb2.RejectedMessage.FromString(m.data) for m in rejected]
-    assert [r.payload for r in recs] == [m.SerializeToString() for m in walk]
-    assert [r.sequence for r in recs] == [m.sequence for m in walk] and {r.reason for r in recs} == {reason}
+    assert [r.payload for r in recs] == [m.SerializeToString() for m in refused]
+    assert [r.sequence for r in recs] == [1, 2] and [r.reason for r in recs] == reasons
     info = log_info([path])["commands"]["/wbik/talos/cmd/base"]
-    assert info["rejected"] == 3 and info["reasons"] == {reason: 3} and info["accepted"] >= 1
+    assert info["rejected"] == 2 and info["accepted"] >= 1
 
 
 class RecordingController(WalkingController):

@@ -34,6 +34,14 @@ def local_info(robot: str) -> info_pb2.RobotInfo:
             f"unknown robot {robot!r}: use one of {', '.join(robot_names())} or a path to a .urdf file") from None
 
 
+def local_walking(robot: str) -> str:
+    """The line on what the robot's walking stream follows (its gait and command envelope)."""
+    from wbik.core import load_robot
+    from wbik.core.walking.factory import walking_envelope
+
+    return f"walking   {walking_envelope(load_robot(robot))}"
+
+
 def remote_info(session, namespace: str, timeout: float) -> info_pb2.RobotInfo:
     """The RobotInfo a running service answers on ``wbik/<namespace>/info``."""
     key = protocol.info(namespace)
@@ -84,6 +92,8 @@ def cmd_info(args) -> int:
                                         always_print_fields_with_no_presence=True))
     else:
         print(format_info(info))
+        if not args.remote:
+            print(local_walking(args.robot))
     sys.stdout.flush()
     return Exit.OK
 

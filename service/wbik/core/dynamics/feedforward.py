@@ -69,6 +69,8 @@ class FeedforwardInfo:
     fallback: bool                 # τ is gravity-only for the joints (the QP failed)
     saturated: int = 0             # joints whose τ was clipped to the effort limit
     message: str = ""
+    # with contact points (soles): each stance foot's points' forces in turn (world, N), k × 3
+    contact_forces: np.ndarray | None = None
 
 
 class HasNormal(Protocol):
@@ -184,7 +186,8 @@ class Feedforward:
         balanced = max(fr, tr / self.length) <= o.balance_tolerance * self.weight
         info = FeedforwardInfo("ok" if balanced else "unbalanced", k, balanced, fr, tr, res.solver_called, False,
                                message="" if balanced else "no distribution inside the friction cones balances the "
-                                                           "base; the closest one is used")
+                                                           "base; the closest one is used",
+                               contact_forces=None if self.points is None else res.forces.copy())
         return self._finish(tau, kp, kd, forces, info)
 
     def _contact_rows(self, stance: list[int]) -> list[int]:

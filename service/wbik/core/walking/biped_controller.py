@@ -42,7 +42,7 @@ from .biped_feedback import BipedFeedback, BipedFeedbackOptions
 from .biped_gait import BipedScheduler, BipedTiming
 from .biped_tracking import BipedIK, BipedTrackingOptions
 from .controller import WalkingState
-from .dcm import LipmPlan, ZmpPhase, phase_end_dcm, start_zmp
+from .dcm import LipmPlan, ZmpPhase, phase_end_dcm, reference, start_zmp
 from .footsteps import LEFT, RIGHT, Footstep, FootstepOptions, FootstepPlanner, compose, first_side, offsets_from_stance
 from .sole_swing import SoleSwing
 from .soles import Sole, margin, robot_soles, shrink, support_polygon
@@ -187,13 +187,17 @@ class BipedController:
         self._dt = 0.002
         self._centres: dict[Footstep, np.ndarray] = {}
         self._betas: dict[tuple[float, ...], float] = {}
+        self._adjusted = 0.0      # m, how far the last swing's landing was moved from its nominal place
+        self._nominal_memo: dict[tuple[object, ...], tuple[list[Footstep], list[ZmpPhase], np.ndarray]] = {}
+        self._support_memo: dict[tuple[Footstep, ...], tuple[np.ndarray, np.ndarray]] = {}
+        self._frozen_memo: dict[tuple[object, ...], tuple[list[Footstep], list[ZmpPhase]]] = {}
         centre = self._stance_midpoint()
         self.lipm = LipmPlan(centre, self.com_height, o.dcm_gain, o.zmp_margin, float(-m.gravity.linear[2]))
         self._start_zmp: np.ndarray | None = None   # the ZMP a walk starts from (dcm.start_zmp)
         self._stop_from: np.ndarray | None = None    # the ZMP a stop starts from
         self.tracker = BipedIK(robot, o.tracking)
         self.feedback = BipedFeedback(robot, self.soles, self.side_foot, self.com_height, o.feedback)
-        self._plan: BipedPlan | None = None
+        self._report_plan: BipedPlan | None = None
         self.sole_targets = self._sole_poses(0.0)[0]
         self.com_target = self._com_target()
         self.base_target = self._base_pose()
@@ -310,7 +314,7 @@ class BipedController:
         # whole swing then plans toward the stop), once a step has brought the feet back side by side
         if self.options.auto_stand and sch.phase == "double" and not sch.stopping:
             a, b_ = self.stance[LEFT], self.stance[RIGHT]
-            if self.planner.is_nominal(a, b_, tol=0.02, yaw_tol=0.03):
+            if self._adjusted < 0.01 and self.planner.is_nominal(a, b_, tol=0.02, yaw_tol=0.03):
                 sch.request_stop()
 
     # -- the plan ---------------------------------------------------------------------------
@@ -318,38 +322,80 @@ class BipedController:
         b = self.base.state
         return (b.vx, b.vy, b.wz)
 
-    def _future(self, dcm: np.ndarray) -> list[Footstep]:
-        """The footsteps after the current stance at the integrator's velocity; in single support,
-        with the swing's landing (and those after it) adjusted to the DCM (``dcm``, the plan's or
-        the measured one) until ``adjust_until`` of the swing."""
-        sch = self.scheduler
-        o = self.options
+    def _nominal(self, support: Footstep, side: int, n: int) -> tuple[list[Footstep], list[ZmpPhase], np.ndarray]:
+        """``n`` footsteps after ``support`` at the integrator's velocity, the ZMP plan through them
+        and its DCM at the end of the current phase (memoised: in a steady walk they do not change
+        from tick to tick)."""
         v = self._velocity()
-        T = o.timing.step
-        if sch.phase == "start":
-            return self.planner.plan(self.stance[sch.support], sch.first, v, T, o.horizon)
-        if sch.phase == "double":
-            return self.planner.plan(self.stance[sch.support], 1 - sch.support, v, T, 1 if sch.stopping else o.horizon)
-        if sch.phase != "single" or self.swing_target is None:
-            return []
+        sch = self.scheduler
+        key = (support, side, v, n, sch.phase, sch.support, self._start_zmp_key(), self._centre_key())
+        hit = self._nominal_memo.get(key)
+        if hit is None:
+            steps = self.planner.plan(support, side, v, self.options.timing.step, n)
+            phases = self._phases(steps)
+            if len(self._nominal_memo) > 32:
+                self._nominal_memo.clear()
+            hit = self._nominal_memo[key] = (steps, phases, phase_end_dcm(phases, self.lipm.omega))
+        return hit
+
+    def _start_zmp_key(self) -> tuple[float, ...] | None:
+        return None if self._start_zmp is None else tuple(self._start_zmp.tolist())
+
+    def _centre_key(self) -> tuple[Footstep, Footstep]:
+        return (self.stance[LEFT], self.stance[RIGHT])
+
+    def _plan(self, dcm: np.ndarray) -> tuple[list[Footstep], list[ZmpPhase], np.ndarray, np.ndarray]:
+        """(footsteps ahead, ZMP phases, p_ref, ξ_ref) now. In single support until ``adjust_until``
+        of the swing, the swing's landing and the footsteps after it are shifted by the step
+        adjustment (:meth:`_adjustment`) for ``dcm``, the plan's or the measured one."""
+        sch, o = self.scheduler, self.options
+        w = self.lipm.omega
+        tau = 0.0 if sch.phase == "stop" else sch.t
+        if sch.phase in ("stand", "stop") or (sch.phase == "single" and self.swing_target is None):
+            phases = self._phases([])
+            p, xi = reference(phases, tau, w)
+            return [], phases, p, xi
         n = 1 if sch.stopping else o.horizon
+        if sch.phase in ("start", "double"):
+            side = sch.first if sch.phase == "start" else 1 - sch.support
+            steps, phases, _ = self._nominal(self.stance[sch.support], side, n)
+            p, xi = reference(phases, tau, w)
+            return steps, phases, p, xi
         support = self.stance[sch.support]
-        if sch.t >= o.adjust_until * o.timing.single_support:
-            return [self.swing_target, *self.planner.plan(self.swing_target, sch.support, v, T, n - 1)]
-        nominal = self.planner.plan(support, 1 - sch.support, v, T, n)
-        delta = self._adjustment(nominal, dcm)
-        if not delta.any():
-            steps = nominal
-        else:
-            first = self.planner.landing(support, (nominal[0].x + delta[0], nominal[0].y + delta[1],
-                                                   nominal[0].yaw), nominal[0].side, frame_given=False)
+        assert self.swing_target is not None
+        if sch.t >= o.adjust_until * o.timing.single_support:   # the landing is kept from here on
+            key = (self.swing_target, self._velocity(), n, sch.support, self._centre_key())
+            hit = self._frozen_memo.get(key)
+            if hit is None:
+                v, T = self._velocity(), o.timing.step
+                steps = [self.swing_target, *self.planner.plan(self.swing_target, sch.support, v, T, n - 1)]
+                self._frozen_memo.clear()
+                hit = self._frozen_memo[key] = (steps, self._phases(steps))
+            steps, phases = hit
+            p, xi = reference(phases, tau, w)
+            return steps, phases, p, xi
+        nominal, phases, xi_end = self._nominal(support, 1 - sch.support, n)
+        delta, beta = self._adjustment(nominal, phases, xi_end, dcm)
+        self._adjusted = float(math.hypot(delta[0], delta[1]))
+        steps = nominal
+        if self._adjusted > 0.0:
+            first = self.planner.landing(support, (nominal[0].x + delta[0], nominal[0].y + delta[1], nominal[0].yaw),
+                                         nominal[0].side, frame_given=False)
             steps = [first, *(Footstep(f.side, f.x + delta[0], f.y + delta[1], f.yaw) for f in nominal[1:])]
         landing = self._rate_limited(steps[0])
-        steps[0] = landing
         if landing != self.swing_target and self.swing is not None:
             self.swing.retarget(self._sole_pose(landing).translation, landing.yaw)
             self.swing_target = landing
-        return steps
+        if landing is steps[0] and self._adjusted > 0.0 and landing.x == nominal[0].x + delta[0] \
+                and landing.y == nominal[0].y + delta[1]:
+            xi_end = xi_end + beta * delta          # every footstep ahead moved by δ: the reference moves by βδ
+        elif landing is not nominal[0] or self._adjusted > 0.0:
+            steps = [landing, *steps[1:]]
+            phases = self._phases(steps)
+            xi_end = phase_end_dcm(phases, w)
+        p_c = phases[0].end
+        xi = p_c + (xi_end - p_c) * math.exp(-w * sch.remaining)   # the single support's ZMP stays on p_c
+        return steps, phases, p_c.copy(), xi
 
     def _rate_limited(self, landing: Footstep) -> Footstep:
         """``landing`` no further than ``adjust_speed``·dt from the swing's current one (no foot jumps in the air)."""
@@ -363,36 +409,34 @@ class BipedController:
             return landing
         return Footstep(landing.side, cur.x + dx * step / n, cur.y + dy * step / n, landing.yaw)
 
-    def _adjustment(self, nominal: list[Footstep], dcm: np.ndarray) -> np.ndarray:
-        """δ (x, y): the shift of every footstep ahead that makes the plan's DCM at this touch-down
-        the one the robot reaches with the ZMP held on the stance sole's centre,
+    def _adjustment(self, nominal: list[Footstep], phases: list[ZmpPhase], xi_end: np.ndarray,
+                    dcm: np.ndarray) -> tuple[np.ndarray, float]:
+        """(δ, β): δ (x, y) the shift of every footstep ahead that makes the plan's DCM at this
+        touch-down the one the robot reaches with the ZMP held on the stance sole's centre,
 
             ξ_T = p_c + (ξ − p_c)·e^{ωτ},   δ = (ξ_T − ξ_T,ref) / β,
 
-        ξ_T,ref the reference at touch-down for the nominal footsteps and β its sensitivity to a
-        uniform shift of them (the double support after touch-down starts from p_c, which stays);
-        bounded by ``max_step_adjust``."""
+        ξ_T,ref (``xi_end``) the reference at touch-down for the ``nominal`` footsteps and β its
+        sensitivity to a uniform shift of them (the double support after touch-down starts from
+        p_c, which stays); bounded by ``max_step_adjust``."""
         w = self.lipm.omega
-        sch = self.scheduler
-        phases = self._phases(nominal)
-        xi_ref = phase_end_dcm(phases, w)
         key = tuple(ph.duration for ph in phases[1:])   # β depends on the timing ahead only
         beta = self._betas.get(key)
         if beta is None:
             unit = [Footstep(f.side, f.x + 1.0, f.y, f.yaw) for f in nominal]
-            beta = self._betas[key] = float(phase_end_dcm(self._phases(unit), w)[0] - xi_ref[0])
-        p_c = phases[0].end
-        xi_T = p_c + (dcm - p_c) * math.exp(w * sch.remaining)
+            beta = self._betas[key] = float(phase_end_dcm(self._phases(unit), w)[0] - xi_end[0])
         if beta <= 1e-6:
-            return np.zeros(2)
-        delta: np.ndarray = (xi_T - xi_ref) / beta
-        n = float(np.linalg.norm(delta))
+            return np.zeros(2), beta
+        p_c = phases[0].end
+        xi_T = p_c + (dcm - p_c) * math.exp(w * self.scheduler.remaining)
+        delta: np.ndarray = (xi_T - xi_end) / beta
+        n = float(math.hypot(delta[0], delta[1]))
+        if n < 1e-9:
+            return np.zeros(2), beta
         limit = self.options.max_step_adjust
         if n > limit:
             delta *= limit / n
-        if n < 1e-9:
-            return np.zeros(2)
-        return delta
+        return delta, beta
 
     def _phases(self, future: list[Footstep]) -> list[ZmpPhase]:
         """The ZMP plan from now (``phases[0]`` the current phase): a single support on the stance
@@ -404,12 +448,11 @@ class BipedController:
             mid = self._stance_midpoint()
             return [ZmpPhase(math.inf, mid, mid)]
         if sch.phase == "stop":
-            # the weight goes between the feet within a double support's time, then the robot settles there
             mid = self._stance_midpoint()
-            if sch.t >= t.double_support:
-                return [ZmpPhase(math.inf, mid, mid)]
             p0 = self._stop_from if self._stop_from is not None else centre[1 - sch.support]
-            return [ZmpPhase(t.double_support, p0, mid), ZmpPhase(math.inf, mid, mid)]
+            if sch.previous == "single":  # after a step: the weight onto the foot that landed, then between the feet
+                return self._stop_phases(p0, centre[sch.support], mid, sch.t)
+            return self._stop_phases(p0, p0, mid, t.double_support + sch.t)
         out: list[ZmpPhase] = []
         last = centre[sch.support]
         if sch.phase == "start":
@@ -425,21 +468,42 @@ class BipedController:
                 out.append(ZmpPhase(t.double_support, last, nxt))
                 last = nxt
             else:
-                mid = 0.5 * (last + nxt)
-                out.append(ZmpPhase(t.double_support, last, mid))
-                last = mid
+                return out + self._stop_phases(last, nxt, 0.5 * (last + nxt), 0.0)
         out.append(ZmpPhase(math.inf, last, last))
         return out
 
-    def _support(self) -> np.ndarray:
-        """The support polygon now, shrunk by the margin."""
+    def _stop_phases(self, p_from: np.ndarray, p_new: np.ndarray, mid: np.ndarray, elapsed: float) -> list[ZmpPhase]:
+        """A stop after a step, ``elapsed`` seconds into it: the ZMP onto the sole that landed within a
+        double support (as when walking on: the DCM at touch-down is a walking one), then between the
+        feet over the rest of the stop's time, then standing there."""
+        t = self.options.timing
+        ds, settle = t.double_support, max(t.stop - t.double_support, t.double_support)
+        out = []
+        if elapsed < ds:
+            out.append(ZmpPhase(ds - elapsed, p_from + (p_new - p_from) * (elapsed / ds), p_new))
+            elapsed = ds
+        if elapsed < ds + settle:
+            a = (elapsed - ds) / settle
+            out.append(ZmpPhase(ds + settle - elapsed, p_new + (mid - p_new) * a, mid))
+        out.append(ZmpPhase(math.inf, mid, mid))
+        return out
+
+    def _support(self) -> tuple[np.ndarray, np.ndarray]:
+        """The support polygon now, and the same shrunk by the margin (memoised per stance)."""
         sch = self.scheduler
-        if sch.phase == "single":
-            s = self.stance[sch.support]
-            poly = self.soles[s.side].world_corners(s.x, s.y, s.yaw)
-        else:
-            poly = support_polygon(self.soles, [self.stance[LEFT].pose, self.stance[RIGHT].pose])
-        return poly
+        single = sch.phase == "single"
+        key = (self.stance[sch.support],) if single else self._centre_key()
+        hit = self._support_memo.get(key)
+        if hit is None:
+            if single:
+                s = self.stance[sch.support]
+                poly = self.soles[s.side].world_corners(s.x, s.y, s.yaw)
+            else:
+                poly = support_polygon(self.soles, [self.stance[LEFT].pose, self.stance[RIGHT].pose])
+            if len(self._support_memo) > 16:
+                self._support_memo.clear()
+            hit = self._support_memo[key] = (poly, shrink(poly, self.options.zmp_margin))
+        return hit
 
     # -- the tick -------------------------------------------------------------------------------
     def tick(self, dt: float, command: BaseCommand | None = None,
@@ -485,18 +549,17 @@ class BipedController:
         elif self._stop_from is None:
             self._stop_from = self.lipm.zmp.copy()  # where the weight is when the stop begins
         dcm_in = self.feedback.dcm() if est is not None else None
-        future = self._future(self.lipm.dcm if dcm_in is None else dcm_in)
-        phases = self._phases(future)
         if sch.phase == "start" and self._start_zmp is None:
-            xi_T = phase_end_dcm(phases, self.lipm.omega)
-            p1 = phases[0].end
-            self._start_zmp = start_zmp(self.lipm.dcm, p1, xi_T, o.timing.start, self.lipm.omega)
-            phases[0] = ZmpPhase(phases[0].duration, self._start_zmp, p1)
+            # the walk opens from the ZMP for which the reference DCM is the robot's own (dcm.start_zmp)
+            self._start_zmp = self._stance_midpoint()
+            _, phases, _ = self._nominal(self.stance[sch.support], sch.first, o.horizon)
+            self._start_zmp = start_zmp(self.lipm.dcm if dcm_in is None else dcm_in, phases[0].end,
+                                        phase_end_dcm(phases, self.lipm.omega), o.timing.start, self.lipm.omega)
         if sch.phase == "stand":
             self._start_zmp = None
-        poly = self._support()
-        allowed = shrink(poly, o.zmp_margin)
-        p = self.lipm.zmp_command(phases, sch.t, allowed, dcm_in)
+        future, phases, p_ref, xi_ref = self._plan(self.lipm.dcm if dcm_in is None else dcm_in)
+        poly, allowed = self._support()
+        p = self.lipm.track(p_ref, xi_ref, allowed, dcm_in)
         sole_prev, com_prev, base_prev = self.sole_targets, self.com_target, self.base_target
         self.lipm.advance(dt, p)
 
@@ -520,7 +583,7 @@ class BipedController:
             q_next = q_prev
         self.q = q_next
         motor, ff_status = self._motor(q_prev, dt, contacts, measurement, est, p)
-        self._plan = self._report(p, poly, future)
+        self._report_plan = self._report(p, poly, future)
         return self._state(contacts, vels, motor, est, ff_status)
 
     def _motor(self, q_prev: np.ndarray, dt: float, contacts: list[bool], measurement: Measurement | None,
@@ -586,5 +649,5 @@ class BipedController:
             base_velocity=np.array([b.vx, b.vy, b.wz]), feet_targets=targets, feet_velocities=vels,
             feet_positions=feet, contacts=list(contacts), leg_phases=leg_phases, swing_progress=progress,
             gait=sch.gait.name, stride_phase=stride, step=self.last_step, motor=motor,
-            closed_loop=est is not None, estimate=est, feedforward_status=ff_status, biped=self._plan,
+            closed_loop=est is not None, estimate=est, feedforward_status=ff_status, biped=self._report_plan,
         )

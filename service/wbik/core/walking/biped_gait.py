@@ -66,6 +66,7 @@ class BipedScheduler:
         self.timing = t = timing or BipedTiming()
         t.validate()
         self.phase = "stand"
+        self.previous = "stand"        # the phase before this one
         self.t = 0.0                   # time in the phase
         self.time = 0.0                # scheduler time
         self.support = LEFT            # single: the stance foot; start/double: the foot taking the weight
@@ -128,7 +129,7 @@ class BipedScheduler:
 
     # -- the clock -------------------------------------------------------------------------------
     def _enter(self, phase: str) -> None:
-        self.phase, self.t = phase, 0.0
+        self.previous, self.phase, self.t = self.phase, phase, 0.0
 
     def step(self, dt: float) -> BipedEvents:
         """Advance by ``dt``; at most one phase change per tick (a tick is far shorter than a phase)."""

@@ -75,10 +75,11 @@ def _start(phase: ZmpPhase, xi_end: tuple[float, float], omega: float) -> tuple[
 def _end_of_first(phases: Sequence[ZmpPhase], omega: float) -> tuple[float, float]:
     if not phases:
         raise ValueError("the plan has no phase")
-    xi = tuple(phases[-1].end.tolist())      # the plan ends standing still on its last ZMP
+    ex, ey = phases[-1].end.tolist()      # the plan ends standing still on its last ZMP
+    xi: tuple[float, float] = (ex, ey)
     for ph in reversed(phases[1:]):
-        xi = _start(ph, xi, omega)  # type: ignore[arg-type]
-    return xi  # type: ignore[return-value]
+        xi = _start(ph, xi, omega)
+    return xi
 
 
 def phase_end_dcm(phases: Sequence[ZmpPhase], omega: float) -> np.ndarray:
@@ -139,6 +140,11 @@ class LipmPlan:
         """The ZMP to hold over the next tick: the tracking law with ``dcm`` (default the plan's own),
         inside ``support`` (the polygon, already shrunk by the margin)."""
         p_ref, xi_ref = reference(phases, tau, self.omega)
+        return self.track(p_ref, xi_ref, support, dcm)
+
+    def track(self, p_ref: np.ndarray, xi_ref: np.ndarray, support: np.ndarray,
+              dcm: np.ndarray | None = None) -> np.ndarray:
+        """:meth:`zmp_command` for a reference already evaluated."""
         xi = self.dcm if dcm is None else dcm
         p = p_ref + (1.0 + self.gain / self.omega) * (xi - xi_ref)
         clamped = clamp_into(p, support)

@@ -48,4 +48,6 @@ def walking_envelope(robot: Robot) -> str:
         lim = WalkingOptions().limits
         return (f"four-legged gaits (trot, walk, pace, bound): |vx| <= {lim.max_vx:g} m/s, |vy| <= {lim.max_vy:g} m/s, "
                 f"|wz| <= {lim.max_wz:g} rad/s")
+    if not robot.floating:
+        return "fixed base: no walking"
     return f"{len(robot.feet)} feet: stands and balances, does not walk"

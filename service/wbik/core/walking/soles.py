@@ -40,6 +40,7 @@ class Sole:
     depth: float
     center: np.ndarray = field(init=False)                 # the bounding box's centre (foot frame x, y)
     box: tuple[float, float, float, float] = field(init=False)  # (x_min, x_max, y_min, y_max), foot frame
+    _center: tuple[float, float] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         corners = np.asarray(self.corners, dtype=float).reshape(-1, 2)
@@ -79,8 +80,11 @@ SOLES: dict[str, tuple[float, float, float, float, float]] = {
 
 
 def convex_hull(points: ArrayLike) -> np.ndarray:
-    """The convex hull of 2-D points, counter-clockwise, without repeated or collinear vertices."""
-    pts = sorted({(float(p[0]), float(p[1])) for p in np.asarray(points, dtype=float)})
+    """The convex hull of 2-D points (Andrew's monotone chain), counter-clockwise, without repeated
+    or collinear vertices."""
+    # rounded to 1e-9 m first: points that differ by rounding noise only would otherwise break the
+    # lexicographic order the monotone chain relies on (a corner of a sole turned by 1e-10 rad was lost)
+    pts = sorted({(round(float(p[0]), 9), round(float(p[1]), 9)) for p in np.asarray(points, dtype=float)})
     if len(pts) <= 2:
         return np.array(pts, dtype=float)
 
@@ -142,26 +146,29 @@ def _closest(px: float, py: float, a: list[float], b: list[float]) -> tuple[floa
 
 
 def shrink(poly: np.ndarray, by: float) -> np.ndarray:
-    """The convex polygon with every edge moved inward by ``by`` (the offset lines' intersections).
-    A polygon too thin for that (an edge would turn over) collapses to its innermost point."""
+    """The convex polygon {p : n_i·p ≤ b_i − by}: every edge moved inward by ``by`` (the original
+    clipped by each moved edge in turn; a short edge may vanish). A polygon thinner than 2·by
+    collapses to its innermost point."""
     if by <= 0.0:
         return poly
-    pts = poly.tolist()
-    normals, offsets = _edge_list(pts)
-    k = len(pts)
-    out = []
-    for i in range(k):
-        j = (i - 1) % k               # vertex i joins edge j = i−1 and edge i
-        (a00, a01), (a10, a11) = normals[j], normals[i]
-        bj, bi = offsets[j] - by, offsets[i] - by
-        det = a00 * a11 - a01 * a10
-        out.append(((bj * a11 - a01 * bi) / det, (a00 * bi - bj * a10) / det))
-    for i in range(k):                # an edge that turned over: the polygon is thinner than 2·by
-        a, b = pts[i], pts[(i + 1) % k]
-        c, d = out[i], out[(i + 1) % k]
-        if (b[0] - a[0]) * (d[0] - c[0]) + (b[1] - a[1]) * (d[1] - c[1]) <= 0.0:
+    pts = [tuple(p) for p in poly.tolist()]
+    normals, offsets = _edge_list(poly.tolist())
+    for (nx, ny), b in zip(normals, offsets):
+        c = b - by
+        out: list[tuple[float, float]] = []
+        k = len(pts)
+        for i in range(k):
+            a, e = pts[i], pts[(i + 1) % k]
+            da, de = nx * a[0] + ny * a[1] - c, nx * e[0] + ny * e[1] - c
+            if da <= 0.0:
+                out.append(a)
+            if (da < 0.0 < de) or (de < 0.0 < da):
+                t = da / (da - de)
+                out.append((a[0] + t * (e[0] - a[0]), a[1] + t * (e[1] - a[1])))
+        pts = out
+        if len(pts) < 3:
             return np.array([chebyshev_center(poly)])
-    return np.array(out)
+    return np.array(pts)
 
 
 def chebyshev_center(poly: np.ndarray) -> np.ndarray:
