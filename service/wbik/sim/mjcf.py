@@ -17,8 +17,14 @@ their inertia:
 * per foot frame, a sphere centred on the frame (in these URDFs the foot frame is the centre of
   the foot's collision sphere, radius 0.02 m: a foot standing on the ground has its frame one
   radius above it) with the foot contact parameters, and a site of the same name;
-* per foot a ``touch`` sensor on a site ``<foot>_touch`` (a sphere 5 mm larger than the foot): the
-  normal force of the foot's contacts, computed by MuJoCo at each step;
+* for a biped with flat soles (:func:`wbik.core.walking.soles.robot_soles`: the G1's four corner
+  spheres, Talos' 0.2 × 0.13 m sole), instead of the sphere a box per foot: the sole's bounding
+  rectangle, ``SOLE_THICKNESS`` thick, its bottom face the sole's plane (``depth`` below the foot
+  frame), with the foot contact parameters; MuJoCo's box–plane contact puts up to four points on
+  its corners, so a standing sole holds moments (a centre of pressure anywhere in it). The foot
+  link's own primitive collisions (the G1's 5 mm corner spheres) are left out;
+* per foot a ``touch`` sensor on a site ``<foot>_touch`` (the foot's sphere or box, 5 mm larger):
+  the normal force of the foot's contacts, computed by MuJoCo at each step;
 * a site ``imu`` at the base frame (the IMU reads in base axes at the base origin), a gyro and an
   accelerometer on it;
 * one ``general`` actuator per actuated joint (the PD + feedforward motor of
@@ -34,12 +40,14 @@ import numpy as np
 import pinocchio as pin
 
 from wbik.core.robot import Robot
+from wbik.core.walking.soles import Sole, robot_soles
 from wbik.core.walking.terrain import FlatTerrain, Terrain
 
 from .model import IMU_SITE, TOUCH_MARGIN, SimModel, add_world, to_string, touch_site
 from .params import DEFAULT_FOOT_RADIUS, PhysicsParams
 
 MIN_GEOM_SIZE = 0.005  # m: smaller URDF collision primitives (the IMU board's 1 mm box) are left out
+SOLE_THICKNESS = 0.01  # m, the box of a flat sole (its bottom face is the sole)
 
 
 def _fmt(*v) -> str:
@@ -134,6 +142,10 @@ def robot_model(robot: Robot, terrain: Terrain | None = None, params: PhysicsPar
             if t == "sphere" and np.linalg.norm(pose.translation) < 1e-3
         ]
         radius = max(found) if found else DEFAULT_FOOT_RADIUS
+    found_soles = robot_soles(robot) if len(robot.feet) == 2 else None
+    soles: dict[str, Sole] = {s.frame: s for s in found_soles} if found_soles else {}
+    if soles:
+        radius = float(np.mean([s.depth for s in soles.values()]))  # how far below its frame a sole touches
 
     root = ET.Element("mujoco", {"model": robot.name})
     ET.SubElement(root, "compiler", {"angle": "radian", "autolimits": "true", "balanceinertia": "true"})
@@ -186,6 +198,8 @@ def robot_model(robot: Robot, terrain: Terrain | None = None, params: PhysicsPar
             for k, (gtype, size, pose) in enumerate(collisions.get(link, [])):
                 if link in foot_frames and gtype == "sphere" and np.linalg.norm(pose.translation) < 1e-3:
                     continue  # the foot sphere, added below with the contact parameters
+                if link in soles:
+                    continue  # the sole's box, added below, stands for the foot's own primitives
                 if max(size) < MIN_GEOM_SIZE:
                     continue
                 p = frame_pose * pose
@@ -195,7 +209,10 @@ def robot_model(robot: Robot, terrain: Terrain | None = None, params: PhysicsPar
                     attrs["contype"] = "0"
                 ET.SubElement(body, "geom", attrs)
         for foot, frame in foot_frames.items():
-            if frame.parentJoint == jid:
+            if frame.parentJoint == jid and foot in soles:
+                _sole_geoms(body, foot, frame.placement, soles[foot], cp)
+                foot_geoms.append(foot)
+            elif frame.parentJoint == jid:
                 pos = _fmt(*frame.placement.translation)
                 ET.SubElement(body, "geom", {
                     "name": foot, "type": "sphere", "size": repr(float(radius)), "pos": pos, "priority": "1",
@@ -226,6 +243,23 @@ def robot_model(robot: Robot, terrain: Terrain | None = None, params: PhysicsPar
         foot_geoms=tuple(robot.feet), foot_sites=tuple(robot.feet), base_body=_child_link(model, 1), motors="pd",
         foot_radius=float(radius), terrain=terrain, params=params, q_stand=q_stand, terrain_max_error=error,
     )
+
+
+def _sole_geoms(body: ET.Element, foot: str, placement: pin.SE3, sole: Sole, cp) -> None:
+    """A flat sole's box (the foot contact parameters), the foot frame's site and the touch site."""
+    x0, x1, y0, y1 = sole.box
+    hz = SOLE_THICKNESS / 2
+    centre = placement * pin.SE3(np.eye(3), np.array([(x0 + x1) / 2, (y0 + y1) / 2, -sole.depth + hz]))
+    pos, quat = _fmt(*centre.translation), _fmt(*_wxyz(centre.rotation))
+    half = ((x1 - x0) / 2, (y1 - y0) / 2, hz)
+    ET.SubElement(body, "geom", {
+        "name": foot, "type": "box", "size": _fmt(*half), "pos": pos, "quat": quat, "priority": "1",
+        "condim": str(cp.condim), "friction": f"{cp.foot_friction!r} 0.005 0.0001",
+        "solref": _fmt(*cp.solref), "solimp": _fmt(*cp.solimp), "rgba": "0.15 0.15 0.15 1",
+    })
+    ET.SubElement(body, "site", {"name": foot, "pos": _fmt(*placement.translation), "size": "0.01", "group": "4"})
+    ET.SubElement(body, "site", {"name": touch_site(foot), "type": "box", "pos": pos, "quat": quat,
+                                 "size": _fmt(*(h + TOUCH_MARGIN for h in half)), "group": "5", "rgba": "0 0 0 0"})
 
 
 def _mujoco_qpos(robot: Robot, q: np.ndarray) -> np.ndarray:

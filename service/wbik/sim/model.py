@@ -33,8 +33,9 @@ class SimModel:
 
     ``joint_names`` are the controller's joints in its order (``robot.joint_names``), which are
     also the MuJoCo joint names; ``feet`` the controller's foot frames (``robot.feet``) with, per
-    foot, the MuJoCo geom that touches the ground (``foot_geoms``) and a site at the foot frame
-    (``foot_sites``, the centre of the foot sphere). ``motors`` is ``"pd"`` (one ``general``
+    foot, the MuJoCo geom that touches the ground (``foot_geoms``; a tuple of names where several
+    do, as a model's foot capsules) and a site at the foot frame (``foot_sites``, the centre of
+    the foot sphere, or the sole's frame). ``motors`` is ``"pd"`` (one ``general``
     actuator per joint taking (q, q̇, kp, kd, τ)) or ``"servo"`` (the file's own position servos:
     a command's q only). ``q_stand`` is a standing configuration on the terrain, in pinocchio's
     order (base xyz, quaternion xyzw, joints).
@@ -44,11 +45,11 @@ class SimModel:
     xml: str
     joint_names: tuple[str, ...]
     feet: tuple[str, ...]
-    foot_geoms: tuple[str, ...]
+    foot_geoms: tuple[str | tuple[str, ...], ...]   # per foot, its ground-touching geom (or geoms)
     foot_sites: tuple[str, ...]
     base_body: str
     motors: str
-    foot_radius: float
+    foot_radius: float               # how far below its frame a foot touches: a sphere's radius, a sole's depth
     terrain: Terrain
     params: PhysicsParams
     q_stand: np.ndarray

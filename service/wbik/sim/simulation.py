@@ -118,11 +118,14 @@ class Simulation:
         if missing:
             raise ValueError(f"model {model.name!r}: no actuator on joints {missing}")
         self._act = np.array([act_of_joint[j] for j in jids])
-        self._foot_geoms = np.array([name2id(m, J.mjOBJ_GEOM, g) for g in model.foot_geoms])
+        # a foot touches the ground with one geom (a sphere) or several (a sole's box, a model's foot capsules)
+        groups = [(g,) if isinstance(g, str) else tuple(g) for g in model.foot_geoms]
+        geom_ids = [[name2id(m, J.mjOBJ_GEOM, g) for g in grp] for grp in groups]
         self._foot_sites = np.array([name2id(m, J.mjOBJ_SITE, s) for s in model.foot_sites])
-        if (self._foot_geoms < 0).any() or (self._foot_sites < 0).any():
+        if any(g < 0 for grp in geom_ids for g in grp) or (self._foot_sites < 0).any():
             raise ValueError(f"model {model.name!r}: foot geoms {model.foot_geoms} or sites {model.foot_sites} missing")
-        self._foot_of_geom = {int(g): k for k, g in enumerate(self._foot_geoms)}
+        self._n_feet = len(groups)
+        self._foot_of_geom = {int(g): k for k, grp in enumerate(geom_ids) for g in grp}
         self._accel_adr = self._sensor(mujoco.mjtSensor.mjSENS_ACCELEROMETER, model.imu_site)
         self._touch_adr = np.array([self._sensor(mujoco.mjtSensor.mjSENS_TOUCH,
                                                  touch_site(s)) for s in model.foot_sites])
@@ -273,8 +276,8 @@ class Simulation:
         normal part (the sum over the foot's contacts of the force along each contact normal),
         from the contacts of the last physics step. ``world=False`` skips the vectors (zeros)."""
         m, d = self.mj_model, self.mj_data
-        out = np.zeros((len(self._foot_geoms), 3))
-        normal = np.zeros(len(self._foot_geoms))
+        out = np.zeros((self._n_feet, 3))
+        normal = np.zeros(self._n_feet)
         ncon = d.ncon
         if ncon == 0:
             return out, normal

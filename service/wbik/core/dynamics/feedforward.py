@@ -126,10 +126,14 @@ class Feedforward:
 
     def compute(self, q: np.ndarray, dq: np.ndarray | None = None, contacts: Iterable[bool] | None = None,
                 normals: HasNormal | ArrayLike | None = None, base_wrench_extra: np.ndarray | None = None,
-                base_acceleration: np.ndarray | None = None) -> FeedforwardResult:
+                base_acceleration: np.ndarray | None = None,
+                generalized: np.ndarray | None = None) -> FeedforwardResult:
         """(tau, kp, kd, forces, info) for configuration ``q`` (nq) and ``contacts`` (``robot.feet`` order).
 
-        ``dq`` (nv) is used only with ``velocity_terms``. ``normals``: None (flat ground, +z), an
+        ``dq`` (nv) is used only with ``velocity_terms``. ``generalized`` (nv), when given, replaces
+        g(q) (or h(q, v)) by the generalised forces of a whole motion, e.g. pinocchio's
+        rnea(q, v, a) of a planned acceleration: the contacts then carry its base rows and the
+        joints its joint rows (a swinging leg's inertia included). ``normals``: None (flat ground, +z), an
         n_feet × 3 array, or a terrain with ``normal(x, y)``. ``base_wrench_extra``: (F, T) world
         axes, F at the centre of mass; ``base_acceleration``: (a, α) world. ``forces`` is
         n_feet × 3 (world, zero for swing feet).
@@ -142,7 +146,11 @@ class Feedforward:
         if len(contacts) != self.n_feet:
             raise ValueError(f"contacts has {len(contacts)} entries for {self.n_feet} feet")
         o = self.options
-        if o.velocity_terms:
+        if generalized is not None:
+            gen = np.asarray(generalized, dtype=float)
+            if gen.shape != (r.nv,) or not math.isfinite(gen.dot(gen)):
+                raise ValueError(f"generalized must be {r.nv} finite values")
+        elif o.velocity_terms:
             v = np.asarray(dq, dtype=float) if dq is not None else None
             if v is None or v.shape != (r.nv,) or not math.isfinite(v.dot(v)):
                 raise ValueError(f"velocity_terms needs dq: {r.nv} finite values")

@@ -188,6 +188,11 @@ class BipedController:
         self._centres: dict[Footstep, np.ndarray] = {}
         self._betas: dict[tuple[float, ...], float] = {}
         self._adjusted = 0.0      # m, how far the last swing's landing was moved from its nominal place
+        self.adjustment = np.zeros(2)
+        self._gravity = float(-m.gravity.linear[2])
+        self._v_plan: np.ndarray | None = None       # the plan's tangent velocity over the last tick
+        self._a_plan: np.ndarray | None = None       # its acceleration, low-passed
+        self._landed: list[Footstep | None] = [None, None]  # closed loop: where each foot was measured to land
         self._nominal_memo: dict[tuple[object, ...], tuple[list[Footstep], list[ZmpPhase], np.ndarray]] = {}
         self._support_memo: dict[tuple[Footstep, ...], tuple[np.ndarray, np.ndarray]] = {}
         self._frozen_memo: dict[tuple[object, ...], tuple[list[Footstep], list[ZmpPhase]]] = {}
@@ -203,6 +208,7 @@ class BipedController:
         self.base_target = self._base_pose()
         self.q = self.tracker.settle(q0.copy(), self._feet_order(self.sole_targets), self.com_target, self.base_target)
         self.last_step = StepInfo()
+        self.feedback.reset(initial_xy=(float(self.base_target.translation[0]), float(self.base_target.translation[1])))
 
     # -- geometry -------------------------------------------------------------------------------
     def _ground(self, x: float, y: float) -> float:
@@ -377,6 +383,7 @@ class BipedController:
         nominal, phases, xi_end = self._nominal(support, 1 - sch.support, n)
         delta, beta = self._adjustment(nominal, phases, xi_end, dcm)
         self._adjusted = float(math.hypot(delta[0], delta[1]))
+        self.adjustment = delta      # the last step adjustment (x, y), for diagnostics
         steps = nominal
         if self._adjusted > 0.0:
             first = self.planner.landing(support, (nominal[0].x + delta[0], nominal[0].y + delta[1], nominal[0].yaw),
@@ -396,6 +403,23 @@ class BipedController:
         p_c = phases[0].end
         xi = p_c + (xi_end - p_c) * math.exp(-w * sch.remaining)   # the single support's ZMP stays on p_c
         return steps, phases, p_c.copy(), xi
+
+    def _settle_footholds(self, dt: float) -> None:
+        """Move each standing foot's target toward where it was measured at touch-down, at most
+        ``foothold_speed`` (m/s, and rad/s for the heading) per second."""
+        step = self.options.feedback.foothold_speed * dt
+        for side in (LEFT, RIGHT):
+            goal = self._landed[side]
+            if goal is None or self.scheduler.swing == side:
+                continue
+            cur = self.stance[side]
+            dx, dy, dyaw = goal.x - cur.x, goal.y - cur.y, math.remainder(goal.yaw - cur.yaw, math.tau)
+            n = math.hypot(dx, dy)
+            a = 1.0 if n <= step else step / n
+            yaw = cur.yaw + max(min(dyaw, step), -step)
+            self.stance[side] = Footstep(side, cur.x + a * dx, cur.y + a * dy, yaw)
+            if a == 1.0 and abs(dyaw) <= step:
+                self._landed[side] = None
 
     def _rate_limited(self, landing: Footstep) -> Footstep:
         """``landing`` no further than ``adjust_speed``·dt from the swing's current one (no foot jumps in the air)."""
@@ -520,7 +544,8 @@ class BipedController:
         self._dt = dt
         est = None
         if measurement is not None:
-            est = self.feedback.estimate_base(measurement, dt, sch, self.terrain)
+            standing = [self.stance[side] for side, down in zip((LEFT, RIGHT), sch.contacts) if down]
+            est = self.feedback.estimate_base(measurement, dt, sch, self.terrain, standing)
             self.feedback.anchor(self.lipm, dt)
         b = self.base.step(dt, cmd_c)
         self._update_requests(cmd_c, b)
@@ -528,11 +553,13 @@ class BipedController:
         # gait events
         ev = sch.step(dt)
         if ev.touch_down is not None and self.swing_target is not None:
-            landed = self.swing_target
-            if est is not None and o.feedback.measured_footholds:
-                landed = self.feedback.measured_footstep(landed, est)
-            self.stance[ev.touch_down] = landed
+            self.stance[ev.touch_down] = self.swing_target
+            # closed loop: the foot stands where it is measured, reached from the plan's landing at a
+            # bounded speed over its stance (a jump of the target would jerk the whole body)
+            self._landed[ev.touch_down] = (self.feedback.measured_footstep(self.swing_target, est)
+                                           if est is not None and o.feedback.measured_footholds else None)
             self.swing, self.swing_target = None, None
+        self._settle_footholds(dt)
         if ev.lift_off is not None:
             side = ev.lift_off
             support = self.stance[1 - side]
@@ -557,7 +584,8 @@ class BipedController:
                                         phase_end_dcm(phases, self.lipm.omega), o.timing.start, self.lipm.omega)
         if sch.phase == "stand":
             self._start_zmp = None
-        future, phases, p_ref, xi_ref = self._plan(self.lipm.dcm if dcm_in is None else dcm_in)
+        step_dcm = self.lipm.dcm if dcm_in is None or not o.feedback.adjust_to_measured else dcm_in
+        future, phases, p_ref, xi_ref = self._plan(step_dcm)
         poly, allowed = self._support()
         p = self.lipm.track(p_ref, xi_ref, allowed, dcm_in)
         sole_prev, com_prev, base_prev = self.sole_targets, self.com_target, self.base_target
@@ -582,20 +610,29 @@ class BipedController:
         if self.last_step.failed:
             q_next = q_prev
         self.q = q_next
-        motor, ff_status = self._motor(q_prev, dt, contacts, measurement, est, p)
+        v_plan = pin.difference(self.robot.model, q_prev, q_next) / dt
+        if self._v_plan is not None:   # the plan's acceleration, low-passed (finite differences of a QP's output)
+            raw = (v_plan - self._v_plan) / dt
+            tau = o.feedback.acceleration_tau
+            a = 1.0 - math.exp(-dt / tau) if tau > 0 else 1.0
+            self._a_plan = raw if self._a_plan is None else self._a_plan + a * (raw - self._a_plan)
+        self._v_plan = v_plan
+        accel = self._a_plan
+        motor, ff_status = self._motor(q_prev, dt, contacts, measurement, est, com_prev, accel)
         self._report_plan = self._report(p, poly, future)
         return self._state(contacts, vels, motor, est, ff_status)
 
     def _motor(self, q_prev: np.ndarray, dt: float, contacts: list[bool], measurement: Measurement | None,
-               est: BaseEstimate | None, zmp: np.ndarray) -> tuple[MotorCommand, str]:
+               est: BaseEstimate | None, plan_com: np.ndarray,
+               accel: np.ndarray | None) -> tuple[MotorCommand, str]:
         r = self.robot
         joints = self.q[r.idx_q]
         dq = (joints - q_prev[r.idx_q]) / dt
         if measurement is None or est is None or not self.options.feedback.feedforward:
             zero = np.zeros(r.n_joints)
             return MotorCommand(joints.copy(), dq, zero, zero.copy(), zero.copy()), ""
-        tau, kp, kd, status = self.feedback.torques(contacts, self.lipm, zmp, float(self.com_target[2]),
-                                                    self.base_target)
+        tau, kp, kd, status = self.feedback.torques(contacts, plan_com, float(self.com_target[2]), self.base_target,
+                                                    accel)
         return MotorCommand(joints.copy(), dq, kp, kd, tau), status
 
     def _report(self, p: np.ndarray, poly: np.ndarray, future: list[Footstep]) -> BipedPlan:

@@ -5,16 +5,22 @@ Given a :class:`~wbik.core.measurement.Measurement` every tick, the biped contro
 1. estimates the base (:class:`~wbik.core.estimation.BaseEstimator`; the stance soles do not roll,
    so the filter tracks the foot frames, which stand ``depth`` above the ground);
 2. computes the robot's centre of mass c and its velocity ċ (pinocchio, at the estimated base and
-   the encoders) and its DCM ξ = c + ċ/ω, which the pendulum's tracking law reads instead of the
-   plan's own (:meth:`dcm`): a push or a model error moves the planned ZMP, within the supports,
-   the way that brings the robot's DCM back onto the plan. The plan's CoM is pulled toward the
-   measured one with time constant ``com_tau`` (and never further than ``max_com_offset``), so plan
-   and robot cannot drift apart;
-3. lands a foot where it is measured at touch-down (``measured_footholds``);
-4. feeds forward τ = gravity + the soles' contact forces (:class:`~wbik.core.dynamics.Feedforward`
-   with each sole's corners as contact points) for the pendulum's CoM acceleration
-   a = ω²(c − p) at the planned ZMP p (horizontal; the height and the trunk's attitude by a PD),
-   with stance and swing gains (:class:`~wbik.core.dynamics.JointGains`).
+   the encoders) and its DCM ξ = c + ċ/ω, *relative to its standing feet* and placed on the plan's
+   standing feet (c − f_measured + f_planned, the mean over the feet the plan stands on): the
+   estimate's absolute position drifts (odometry, the filter's start), the legs' own geometry
+   does not, and balance is a matter of where the CoM is over the soles. The pendulum's tracking
+   law reads that DCM instead of the plan's own (:meth:`dcm`): a push or a model error moves the
+   planned ZMP, within the supports, the way that brings the robot's DCM back onto the plan. The
+   plan's CoM is pulled toward the measured one with time constant ``com_tau`` (and never further
+   than ``max_com_offset``), so plan and robot cannot drift apart;
+3. lands a foot where it is measured at touch-down relative to the standing foot (``measured_footholds``);
+4. feeds forward the torques of the planned motion: the generalised forces rnea(q, v, a_plan) at
+   the measured configuration and velocity with the plan's acceleration (``inverse_dynamics``; a
+   swinging leg's inertia included; else gravity alone), the soles' contact forces carrying their
+   base rows (:class:`~wbik.core.dynamics.Feedforward` with each sole's corners as contact points)
+   plus what the measured CoM needs beyond the plan's to keep the pendulum's ZMP where it was
+   planned, ω²(c − c_plan) horizontally (the height and the trunk's attitude by a PD), with stance
+   and swing gains (:class:`~wbik.core.dynamics.JointGains`).
 """
 
 from __future__ import annotations
@@ -45,17 +51,34 @@ _T = TypeVar("_T")
 @dataclass
 class BipedFeedbackOptions:
     dcm_feedback: bool = True          # the tracking law reads the measured DCM (else the plan's)
+    adjust_to_measured: bool = False   # the steps adjust to the measured DCM (else to the plan's, anchored)
     com_tau: float = 0.5               # s: the plan's CoM pulled toward the measured one (0: never)
     max_com_offset: float = 0.03       # m: largest |plan − measured| CoM in the plane
-    measured_footholds: bool = True    # a landed foot stands where it is measured
-    feedforward: bool = True           # send τ = gravity + the soles' contact forces
+    measured_footholds: bool = True    # a landed foot stands where it is measured (reached at foothold_speed)
+    foothold_speed: float = 0.1        # m/s (rad/s): how fast a standing foot's target moves to where it landed
+    acceleration_tau: float = 0.01     # s: the plan's acceleration (finite differences) low-passed over this
+    feedforward: bool = True           # send τ = the motion's torques + the soles' contact forces
+    inverse_dynamics: bool = True      # the plan's accelerations in the feedforward (else gravity only)
+    # the ankles of the standing feet (the last two joints of each leg): soft, so the sole stays flat
+    # on the ground and the feedforward's contact wrench (its centre of pressure inside the sole)
+    # sets the ankle torque; a stiff ankle PD pushes the centre of pressure to an edge and rolls the foot
+    ankle_kp: float | None = None      # N·m/rad; None: the leg's gain
+    ankle_kd: float | None = None      # N·m·s/rad
+    # the arms (joints on neither a leg nor the waist) hold their posture with kp = min(arm_kp,
+    # effort / arm_saturation) and a critically damped kd = 2·√(kp·M_jj) (M the joint-space inertia at
+    # the standing pose): a light arm driven with a leg's gains rings and saturates its motor
+    arm_kp: float = 100.0              # N·m/rad
+    arm_saturation: float = 0.2        # rad
     kp_height: float = 100.0           # s⁻², the CoM height's PD in the feedforward
     kd_height: float = 20.0
     kp_attitude: float = 100.0         # s⁻², the trunk's attitude
     kd_attitude: float = 20.0
     estimator: EstimatorOptions = field(default_factory=EstimatorOptions)
+    # legs: half the quadrupeds' reference gains (scaled by the robot's m·g·h, gains.py): measured in
+    # physics on the G1, 100/3 rolled the soles onto their edges (the stiff PD, not the feedforward's
+    # contact wrench, set the centre of pressure), 25/0.75 let the knees sag into a fall
     forces: FeedforwardOptions = field(default_factory=lambda: FeedforwardOptions(
-        gains=GainOptions(stance_kp=100.0, stance_kd=3.0, swing_kp=100.0, swing_kd=3.0)))
+        gains=GainOptions(stance_kp=50.0, stance_kd=1.5, swing_kp=50.0, swing_kd=1.5)))
 
 
 class BipedFeedback:
@@ -85,6 +108,20 @@ class BipedFeedback:
         self.com = np.zeros(3)
         self.com_velocity = np.zeros(3)
         self._q: np.ndarray | None = None
+        self._v: np.ndarray | None = None
+        self.offset = np.zeros(2)      # the plan's standing feet − the measured ones (x, y)
+        self._fids = [robot.frame_id(robot.feet[side_foot[s]]) for s in (LEFT, RIGHT)]  # per side
+        self._ankles = [np.asarray(robot.legs[f], dtype=int)[-2:] for f in robot.feet]   # per foot (robot.feet)
+        on_leg = np.zeros(robot.n_joints, dtype=bool)
+        for f in robot.feet:
+            on_leg[robot.legs[f]] = True
+        waist = np.array([any(k in n for k in ("waist", "torso")) for n in robot.joint_names])
+        self._arms = np.flatnonzero(~on_leg & ~waist)
+        M = pin.crba(robot.model, robot.model.createData(), robot.q_stand)
+        inertia = M[robot.idx_v, robot.idx_v][self._arms]
+        effort = np.asarray(robot.model.effortLimit, dtype=float)[robot.idx_v][self._arms]
+        self._arm_kp = np.minimum(o.arm_kp, np.where(effort > 0, effort / o.arm_saturation, o.arm_kp))
+        self._arm_kd = 2.0 * np.sqrt(self._arm_kp * inertia)
 
     def reset(self, initial_xy: tuple[float, float] | None = None) -> None:
         """Start the estimate again (measurements resumed after a gap), at ``initial_xy`` when given."""
@@ -100,7 +137,9 @@ class BipedFeedback:
         return [per_side[0], per_side[1]] if self.side_foot[LEFT] == 0 else [per_side[1], per_side[0]]
 
     def estimate_base(self, measurement: Measurement, dt: float, scheduler: BipedScheduler,
-                      terrain: Terrain | None) -> BaseEstimate:
+                      terrain: Terrain | None, stance: list[Footstep] | None = None) -> BaseEstimate:
+        """Update the estimate; ``stance``: the plan's footsteps of the feet it stands on now (the
+        measured CoM and DCM are placed on them), none: left in the estimate's world."""
         contacts = self._feet(scheduler.contacts)
         phases = self._feet(scheduler.leg_phases())
         progress = planned_progress(scheduler.gait, phases, contacts)
@@ -117,7 +156,13 @@ class BipedFeedback:
             v[r.idx_v] = dq
         pin.centerOfMass(m, d, q, v)
         self.com, self.com_velocity = d.com[0].copy(), d.vcom[0].copy()
-        self._q = q
+        self._q, self._v = q, v
+        self.offset = np.zeros(2)
+        if stance:
+            shift = [np.array([f.x, f.y]) - pin.updateFramePlacement(m, d, self._fids[f.side]).translation[:2]
+                     for f in stance]
+            self.offset = np.mean(shift, axis=0)
+        self.com[:2] += self.offset
         self.last_dcm = self.com[:2] + self.com_velocity[:2] / self.omega
         return est
 
@@ -140,9 +185,10 @@ class BipedFeedback:
             lipm.c = c + off * (o.max_com_offset / n)
 
     def measured_footstep(self, planned: Footstep, est: BaseEstimate) -> Footstep:
-        """The landed foot where the measured joints put it: position and heading."""
+        """The landed foot where the measured joints put it relative to the standing foot (placed
+        on the plan with :attr:`offset`): position and heading."""
         foot = self.side_foot[planned.side]
-        p = est.feet_kinematic[foot]
+        p = est.feet_kinematic[foot][:2] + self.offset
         yaw = planned.yaw
         if self._q is not None:   # the frames of the last estimate_base (centerOfMass ran the kinematics)
             fid = self.robot.frame_id(self.robot.feet[foot])
@@ -150,18 +196,31 @@ class BipedFeedback:
             yaw = math.atan2(R[1, 0], R[0, 0])
         return Footstep(planned.side, float(p[0]), float(p[1]), yaw)
 
-    def torques(self, contacts: list[bool], lipm: LipmPlan, zmp: np.ndarray, com_height_target: float,
-                base_target: pin.SE3) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
-        """(tau, kp, kd, status) at the measured configuration for the pendulum's acceleration at ``zmp``."""
+    def torques(self, contacts: list[bool], plan_com: np.ndarray, com_height_target: float, base_target: pin.SE3,
+                plan_acceleration: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
+        """(tau, kp, kd, status) at the measured configuration (see the module docstring);
+        ``plan_acceleration`` (nv): the plan's tangent acceleration this tick (None: gravity only)."""
         o, est = self.options, self.estimate
-        if est is None or self._q is None:
+        if est is None or self._q is None or self._v is None:
             raise RuntimeError("torques() needs an estimate: estimate_base() comes first")
         w2 = self.omega * self.omega
         a = np.zeros(6)
-        a[0:2] = w2 * (self.com[:2] - zmp)
+        a[0:2] = w2 * (self.com[:2] - plan_com[:2])
         a[2] = o.kp_height * (com_height_target - self.com[2]) - o.kd_height * self.com_velocity[2]
         R = est.rotation
         e_R = pin.log3(base_target.rotation.dot(R.T))
         a[3:6] = o.kp_attitude * e_R - o.kd_attitude * R.dot(est.angular_velocity)
-        tau, kp, kd, _, info = self.feedforward.compute(self._q, None, contacts, None, None, a)
+        gen = None
+        if o.inverse_dynamics and plan_acceleration is not None:
+            gen = pin.rnea(self.robot.model, self.data, self._q, self._v, plan_acceleration)
+        tau, kp, kd, _, info = self.feedforward.compute(self._q, None, contacts, None, None, a, gen)
+        kp[self._arms], kd[self._arms] = self._arm_kp, self._arm_kd
+        if o.ankle_kp is not None or o.ankle_kd is not None:
+            for foot, down in enumerate(contacts):
+                if down:
+                    j = self._ankles[foot]
+                    if o.ankle_kp is not None:
+                        kp[j] = o.ankle_kp
+                    if o.ankle_kd is not None:
+                        kd[j] = o.ankle_kd
         return tau, kp, kd, info.status

@@ -28,7 +28,6 @@ from ..problem import IKOptions
 from ..robot import Robot
 from ..solver import IKSolver
 from ..tasks import BasePoseTask, ComTask, FramePoseTask, PostureTask, Task
-from .angular_momentum import AngularMomentumTask
 from .tracking import StepInfo
 
 
@@ -41,7 +40,8 @@ class BipedTrackingOptions:
     trunk_weight: float = 3.0        # the base's orientation
     base_position_weight: float = 0.03
     posture_weight: float = 3e-3
-    momentum_weight: float = 0.0     # the centroidal angular momentum kept at zero (1/(N·m·s)); 0: no such task
+    waist_weight: float = 0.3        # the posture's weight on a waist or torso joint (the trunk upright on the pelvis)
+    arm_weight: float = 3e-3         # the posture's weight on the other joints off the legs (arms, head)
     damping: float = 1e-8
     velocity_scale: float = 1.0      # share of the URDF velocity limits allowed
     backend: str = "daqp"
@@ -57,13 +57,15 @@ class BipedIK:
         self.com = ComTask(np.zeros(3), o.com_weight)
         w = np.array([o.base_position_weight] * 3 + [o.trunk_weight] * 3)
         self.base = BasePoseTask(robot.base_frame, pin.SE3.Identity(), w)
-        self.posture = PostureTask(robot, robot.q_stand, o.posture_weight)
+        names = robot.joint_names
+        legs = np.zeros(robot.n_joints, dtype=bool)
+        for f in robot.feet:
+            legs[robot.legs[f]] = True
+        waist = np.array([any(k in n for k in ("waist", "torso")) for n in names])
+        w_posture = np.where(legs, o.posture_weight, np.where(waist, o.waist_weight, o.arm_weight))
+        self.posture = PostureTask(robot, robot.q_stand, w_posture)
         self._stance = [True] * len(self.soles)
         tasks: list[Task] = [*self.soles, self.com, self.base, self.posture]
-        self.momentum: AngularMomentumTask | None = None
-        if o.momentum_weight > 0:
-            self.momentum = AngularMomentumTask(robot.model, o.momentum_weight)
-            tasks.append(self.momentum)
         self.velocity = JointVelocityLimit(robot, 0.002, o.velocity_scale)
         self.solver = IKSolver(robot, tasks, [JointPositionLimit(robot), self.velocity],
                                damping=o.damping, backend=o.backend)
@@ -102,8 +104,6 @@ class BipedIK:
         kdt = min(self.options.gain * dt, 1.0)
         self._weights(stance)
         self._set(soles, com, base, soles_next, com_next, base_next, kdt)
-        if self.momentum is not None:
-            self.momentum.dt = dt
         step = self.solver.step(q, dt)
         info = StepInfo(bounded=step.solver_called, failed=step.failed, message=step.message)
         info.solve_time_s = time.perf_counter() - t0
@@ -116,14 +116,18 @@ class BipedIK:
         self._set(soles, com, base, None, None, None, 1.0)
         s = self.solver
         s.remove_limit(self.velocity)
-        if self.momentum is not None:
-            s.remove_task(self.momentum)
         try:
             result = s.solve(q, IKOptions(tolerance=tolerance, max_iterations=max_iterations,
                                           backend=s.backend, damping=s.damping))
+            # then on until the posture pull (not a tracked task: the solve stops without it) is still
+            # too: otherwise the first control ticks swing the arms at several rad/s to finish it
+            q = result.q
+            for _ in range(max_iterations * 10):
+                step = s.step(q)
+                q = step.q
+                if step.failed or float(np.abs(step.dq).max()) < tolerance:
+                    break
         finally:
             s.add_limit(self.velocity)
-            if self.momentum is not None:
-                s.add_task(self.momentum)
             s.builder.shaping(True)
-        return result.q
+        return q

@@ -1,0 +1,72 @@
+"""The bipeds in MuJoCo, closed loop in lockstep: flat soles in the model, standing still, a short walk.
+
+Short on purpose (a few simulated seconds each); the 20 s walks, the velocities achieved, the push
+and the second G1 model are in ``make bench`` (tests/bench/bench_biped.py).
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from wbik.core import load_robot
+from wbik.core.walking import BaseCommand
+from wbik.core.walking.biped_controller import BipedController
+from wbik.core.walking.soles import robot_soles
+from wbik.sim import Simulation
+from wbik.sim.lockstep import Lockstep
+
+
+@pytest.mark.parametrize("name", ["g1", "talos"])
+def test_the_model_stands_on_two_flat_soles(name):
+    """Each foot touches the ground with a box whose bottom is the sole (four contact points each,
+    the soles' plane ``depth`` below the foot frames), not a sphere at the frame."""
+    robot = load_robot(name)
+    sim = Simulation.for_robot(name)
+    m = sim.mj_model
+    soles = robot_soles(robot)
+    for sole in soles:
+        g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, sole.frame)
+        assert m.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX
+        x0, x1, y0, y1 = sole.box
+        np.testing.assert_allclose(m.geom_size[g][:2], [(x1 - x0) / 2, (y1 - y0) / 2])
+    ctl = BipedController(robot)
+    sim.reset(ctl.q.copy())
+    for _ in range(150):
+        sim.command(ctl.tick(0.002, BaseCommand(), sim.measure()).motor)
+        sim.step(0.002)
+    feet = {mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, s.frame): 0 for s in soles}
+    d = sim.mj_data
+    for i in range(d.ncon):
+        for g in d.contact[i].geom:
+            if g in feet:
+                feet[g] += 1
+    assert list(feet.values()) == [4, 4]
+    t = sim.truth()
+    np.testing.assert_allclose(t.foot_positions[:, 2], [s.depth for s in soles], atol=2e-3)
+
+
+def test_the_g1_stands_still_closed_loop():
+    ctl = BipedController(load_robot("g1"))
+    run = Lockstep(ctl, Simulation.for_robot("g1"))
+    log = run.run(3.0, BaseCommand())
+    assert not log.fell
+    p = np.array(log.position)
+    assert np.linalg.norm(p[-1, :2] - p[0, :2]) < 0.01
+    assert np.abs(np.array(log.rpy)[:, :2]).max() < 0.02
+    s = ctl.tick(0.002, BaseCommand(), run.sim.measure())
+    assert s.closed_loop and s.feedforward_status == "ok" and s.motor.tau.any() and s.motor.kp.min() > 0
+
+
+@pytest.mark.parametrize("name", ["g1", "talos"])
+def test_a_short_closed_loop_walk_does_not_fall(name):
+    """Four seconds of walking forward at 0.2 m/s on the estimate, the measured DCM and the soles'
+    feedforward: no fall, the body moves forward, the IK never fails."""
+    ctl = BipedController(load_robot(name))
+    run = Lockstep(ctl, Simulation.for_robot(name))
+    log = run.run(5.0, lambda t: BaseCommand(vx=0.2) if t > 0.5 else BaseCommand())
+    assert not log.fell and log.ik_failed == 0
+    p = np.array(log.position)
+    assert p[-1, 0] - p[0, 0] > 0.4
+    assert abs(np.array(log.rpy)[-1, 2]) < 0.15
