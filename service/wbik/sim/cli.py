@@ -73,7 +73,8 @@ def add_parser(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
     p.add_argument("--duration", type=float, default=None, help="stop after this many seconds of simulated time")
     p.add_argument("--menagerie", metavar="DIR",
-                   help="simulate a MuJoCo Menagerie Go1 (its go1.xml, meshes not needed) instead of the URDF model")
+                   help="simulate a MuJoCo Menagerie Go1 (its go1.xml) or, with --robot g1, G1 (its scene_mjx.xml and "
+                        "g1_mjx.xml; meshes not needed) instead of the URDF model")
     p.add_argument("--menagerie-motors", choices=["servo", "pd"], default="servo",
                    help="with --menagerie: its own position servos (default) or the PD motors")
     p.add_argument("--dump-mjcf", metavar="FILE", help="write the model's MJCF to FILE and exit")
@@ -150,11 +151,15 @@ def build_simulation(args):
         raise _BadArgument(str(exc)) from None
     if args.menagerie:
         from .menagerie import menagerie_model
+        from .menagerie_g1 import menagerie_g1_model
 
-        if args.robot != "go1":
-            raise _BadArgument("--menagerie loads a Go1: use it with --robot go1")
+        if args.robot not in ("go1", "g1"):
+            raise _BadArgument("--menagerie loads a Go1 or a G1: use it with --robot go1 or --robot g1")
         try:
-            model = menagerie_model(args.menagerie, terrain, motors=args.menagerie_motors, params=params)
+            if args.robot == "g1":
+                model = menagerie_g1_model(args.menagerie, terrain, motors=args.menagerie_motors, params=params)
+            else:
+                model = menagerie_model(args.menagerie, terrain, motors=args.menagerie_motors, params=params)
         except (OSError, ValueError) as exc:
             raise _BadArgument(f"cannot load the Menagerie model from {args.menagerie!r}: {exc}") from None
     else:

@@ -127,15 +127,23 @@ class Feedforward:
     def compute(self, q: np.ndarray, dq: np.ndarray | None = None, contacts: Iterable[bool] | None = None,
                 normals: HasNormal | ArrayLike | None = None, base_wrench_extra: np.ndarray | None = None,
                 base_acceleration: np.ndarray | None = None,
-                generalized: np.ndarray | None = None) -> FeedforwardResult:
+                motion: tuple[np.ndarray, np.ndarray] | None = None) -> FeedforwardResult:
         """(tau, kp, kd, forces, info) for configuration ``q`` (nq) and ``contacts`` (``robot.feet`` order).
 
-        ``dq`` (nv) is used only with ``velocity_terms``. ``generalized`` (nv), when given, replaces
-        g(q) (or h(q, v)) by the generalised forces of a whole motion, e.g. pinocchio's
-        rnea(q, v, a) of a planned acceleration: the contacts then carry its base rows and the
-        joints its joint rows (a swinging leg's inertia included). ``normals``: None (flat ground, +z), an
+        ``dq`` (nv) is used only with ``velocity_terms``. ``motion`` = (v, a), both nv, when given:
+        the torques of a whole planned motion (a swinging leg's inertia included) instead of
+        gravity's. The contacts are asked for the base rows of rnea(q, v, a); with the forces the
+        QP finds (inside the cones and the soles), the joints accelerate as planned and the base as
+        those forces let it,
+
+            a_b = M_bb⁻¹ (J_bᵀ f − h_b − M_bj a_j),   τ = M_jb a_b + M_jj a_j + h_j − J_jᵀ f,
+
+        so τ is the dynamics' own even when the plan asks for more than the soles can give (τ from
+        rnea's joint rows would then push a centre of pressure past a sole's edge).
+        ``normals``: None (flat ground, +z), an
         n_feet × 3 array, or a terrain with ``normal(x, y)``. ``base_wrench_extra``: (F, T) world
-        axes, F at the centre of mass; ``base_acceleration``: (a, α) world. ``forces`` is
+        axes, F at the centre of mass; ``base_acceleration``: (a, α) world (with ``motion``, fold a
+        desired acceleration into its a instead: it is the cheaper way). ``forces`` is
         n_feet × 3 (world, zero for swing feet).
         """
         r, m, d = self.robot, self.model, self.data
@@ -146,10 +154,16 @@ class Feedforward:
         if len(contacts) != self.n_feet:
             raise ValueError(f"contacts has {len(contacts)} entries for {self.n_feet} feet")
         o = self.options
-        if generalized is not None:
-            gen = np.asarray(generalized, dtype=float)
-            if gen.shape != (r.nv,) or not math.isfinite(gen.dot(gen)):
-                raise ValueError(f"generalized must be {r.nv} finite values")
+        M_h: tuple[np.ndarray, np.ndarray] | None = None
+        if motion is not None:
+            v_m, a_m = (np.asarray(x, dtype=float) for x in motion)
+            if v_m.shape != (r.nv,) or a_m.shape != (r.nv,) or not math.isfinite(v_m.dot(v_m) + a_m.dot(a_m)):
+                raise ValueError(f"motion needs (v, a): {r.nv} finite values each")
+            M = pin.crba(m, d, q)
+            M = np.triu(M) + np.triu(M, 1).T     # pinocchio fills the upper triangle
+            h = pin.nonLinearEffects(m, d, q, v_m).copy()
+            M_h = (M, h)
+            gen = M.dot(a_m) + h                  # rnea(q, v, a), from the same M and h the torques use
         elif o.velocity_terms:
             v = np.asarray(dq, dtype=float) if dq is not None else None
             if v is None or v.shape != (r.nv,) or not math.isfinite(v.dot(v)):
@@ -184,7 +198,10 @@ class Feedforward:
             info = FeedforwardInfo("qp_failed", k, False, math.nan, math.nan, True, True,
                                    message=f"stance-force QP failed, gravity-only feedforward: {exc}")
             return self._finish(tau_g, kp, kd, forces, info)
-        tau = tau_g - J[:, self._iv].T.dot(res.forces.reshape(-1))
+        if M_h is not None:
+            tau = self._consistent(M_h[0], M_h[1], a_m, J.T.dot(res.forces.reshape(-1)))
+        else:
+            tau = tau_g - J[:, self._iv].T.dot(res.forces.reshape(-1))
         if self.points is None:
             forces[stance] = res.forces
         else:
@@ -197,6 +214,15 @@ class Feedforward:
                                                            "base; the closest one is used",
                                contact_forces=None if self.points is None else res.forces.copy())
         return self._finish(tau, kp, kd, forces, info)
+
+    def _consistent(self, M: np.ndarray, h: np.ndarray, a: np.ndarray, contact: np.ndarray) -> np.ndarray:
+        """τ for joint accelerations a_j with the contacts' generalised force ``contact`` = Jᵀf fixed
+        (the base accelerating as they let it; see :meth:`compute`); M, h at the configuration."""
+        iv = self._iv
+        a_j = a[iv]
+        a_b = np.linalg.solve(M[:6, :6], contact[:6] - h[:6] - M[:6, iv].dot(a_j))
+        tau: np.ndarray = M[iv, :6].dot(a_b) + M[iv][:, iv].dot(a_j) + h[iv] - contact[iv]
+        return tau
 
     def _contact_rows(self, stance: list[int]) -> list[int]:
         """Fill the stacked Jacobians of the stance contacts (``self._J``, after computeJointJacobians);
@@ -211,14 +237,17 @@ class Feedforward:
         for j, i in enumerate(stance):
             Jf = pin.getFrameJacobian(m, d, self.foot_ids[i], _LWA)
             R = pin.updateFramePlacement(m, d, self.foot_ids[i]).rotation
+            r = self.points[i].dot(R.T)                # R r_ij, world axes (k × 3)
             lin, ang = Jf[:3], Jf[3:]
-            for r in self.points[i].dot(R.T):     # R r_ij, world axes
-                # J_lin − [r]× J_ang, written out ([r]× J row by row)
-                J[row] = lin[0] - (r[1] * ang[2] - r[2] * ang[1])
-                J[row + 1] = lin[1] - (r[2] * ang[0] - r[0] * ang[2])
-                J[row + 2] = lin[2] - (r[0] * ang[1] - r[1] * ang[0])
-                row += 3
-                owner.append(j)
+            k = len(r)
+            # J_lin − [r]× J_ang for every point at once: ([r]× J)_a = r_b J_c − r_c J_b over (a, b, c) cyclic
+            blk = J[row:row + 3 * k].reshape(k, 3, -1)
+            blk[:] = lin
+            blk[:, 0] -= r[:, 1, None] * ang[2] - r[:, 2, None] * ang[1]
+            blk[:, 1] -= r[:, 2, None] * ang[0] - r[:, 0, None] * ang[2]
+            blk[:, 2] -= r[:, 0, None] * ang[1] - r[:, 1, None] * ang[0]
+            row += 3 * k
+            owner.extend([j] * k)
         return owner
 
     def _finish(self, tau: np.ndarray, kp: np.ndarray, kd: np.ndarray, forces: np.ndarray,

@@ -80,6 +80,7 @@ class BipedOptions:
     timing: BipedTiming = field(default_factory=BipedTiming)
     envelope: BipedEnvelope = field(default_factory=BipedEnvelope)
     apex_height: float = 0.05        # m, the sole's clearance at mid-swing
+    swing_rise: float = 0.0          # share of a swing at each end with the sole moving straight up or down
     com_lowering: float = 0.0        # m, the walking CoM below the standing pose's
     spacing: float | None = None     # m, the feet's lateral distance while walking (None: the standing pose's)
     zmp_margin: float = 0.015        # m, the planned ZMP keeps this far inside the support polygon
@@ -194,7 +195,7 @@ class BipedController:
         self._a_plan: np.ndarray | None = None       # its acceleration, low-passed
         self._landed: list[Footstep | None] = [None, None]  # closed loop: where each foot was measured to land
         self._nominal_memo: dict[tuple[object, ...], tuple[list[Footstep], list[ZmpPhase], np.ndarray]] = {}
-        self._support_memo: dict[tuple[Footstep, ...], tuple[np.ndarray, np.ndarray]] = {}
+        self._support_memo: dict[tuple[object, ...], tuple[np.ndarray, np.ndarray]] = {}
         self._frozen_memo: dict[tuple[object, ...], tuple[list[Footstep], list[ZmpPhase]]] = {}
         centre = self._stance_midpoint()
         self.lipm = LipmPlan(centre, self.com_height, o.dcm_gain, o.zmp_margin, float(-m.gravity.linear[2]))
@@ -334,7 +335,7 @@ class BipedController:
         from tick to tick)."""
         v = self._velocity()
         sch = self.scheduler
-        key = (support, side, v, n, sch.phase, sch.support, self._start_zmp_key(), self._centre_key())
+        key = (self._key(support), side, v, n, sch.phase, sch.support, self._start_zmp_key(), self._centre_key())
         hit = self._nominal_memo.get(key)
         if hit is None:
             steps = self.planner.plan(support, side, v, self.options.timing.step, n)
@@ -347,8 +348,15 @@ class BipedController:
     def _start_zmp_key(self) -> tuple[float, ...] | None:
         return None if self._start_zmp is None else tuple(self._start_zmp.tolist())
 
-    def _centre_key(self) -> tuple[Footstep, Footstep]:
-        return (self.stance[LEFT], self.stance[RIGHT])
+    @staticmethod
+    def _key(step: Footstep) -> tuple[int, float, float, float]:
+        """A footstep as a memo key, to 1 mm and 1 mrad: in closed loop a standing foot's target creeps
+        toward where it landed, and plans whose feet differ by less than that are the same plan
+        (their ZMP references differ by under a millimetre, against a margin of 15)."""
+        return (step.side, round(step.x, 3), round(step.y, 3), round(step.yaw, 3))
+
+    def _centre_key(self) -> tuple[object, ...]:
+        return (self._key(self.stance[LEFT]), self._key(self.stance[RIGHT]))
 
     def _plan(self, dcm: np.ndarray) -> tuple[list[Footstep], list[ZmpPhase], np.ndarray, np.ndarray]:
         """(footsteps ahead, ZMP phases, p_ref, ξ_ref) now. In single support until ``adjust_until``
@@ -370,7 +378,7 @@ class BipedController:
         support = self.stance[sch.support]
         assert self.swing_target is not None
         if sch.t >= o.adjust_until * o.timing.single_support:   # the landing is kept from here on
-            key = (self.swing_target, self._velocity(), n, sch.support, self._centre_key())
+            key = (self._key(self.swing_target), self._velocity(), n, sch.support, self._centre_key())
             hit = self._frozen_memo.get(key)
             if hit is None:
                 v, T = self._velocity(), o.timing.step
@@ -383,23 +391,23 @@ class BipedController:
         nominal, phases, xi_end = self._nominal(support, 1 - sch.support, n)
         delta, beta = self._adjustment(nominal, phases, xi_end, dcm)
         self._adjusted = float(math.hypot(delta[0], delta[1]))
-        self.adjustment = delta      # the last step adjustment (x, y), for diagnostics
-        steps = nominal
+        self.adjustment = delta
+        first = nominal[0]
         if self._adjusted > 0.0:
-            first = self.planner.landing(support, (nominal[0].x + delta[0], nominal[0].y + delta[1], nominal[0].yaw),
-                                         nominal[0].side, frame_given=False)
-            steps = [first, *(Footstep(f.side, f.x + delta[0], f.y + delta[1], f.yaw) for f in nominal[1:])]
-        landing = self._rate_limited(steps[0])
+            first = self.planner.landing(support, (first.x + delta[0], first.y + delta[1], first.yaw), first.side,
+                                         frame_given=False)
+        landing = self._rate_limited(first)
         if landing != self.swing_target and self.swing is not None:
             self.swing.retarget(self._sole_pose(landing).translation, landing.yaw)
             self.swing_target = landing
-        if landing is steps[0] and self._adjusted > 0.0 and landing.x == nominal[0].x + delta[0] \
-                and landing.y == nominal[0].y + delta[1]:
-            xi_end = xi_end + beta * delta          # every footstep ahead moved by δ: the reference moves by βδ
-        elif landing is not nominal[0] or self._adjusted > 0.0:
-            steps = [landing, *steps[1:]]
-            phases = self._phases(steps)
-            xi_end = phase_end_dcm(phases, w)
+        # every footstep ahead moves with the landing (by what it moved after the outward clearance and
+        # the rate limit), so the reference at touch-down moves by β times that: no recursion to redo
+        dx, dy = landing.x - nominal[0].x, landing.y - nominal[0].y
+        if dx or dy:
+            steps = [landing, *(Footstep(f.side, f.x + dx, f.y + dy, f.yaw) for f in nominal[1:])]
+            xi_end = xi_end + beta * np.array((dx, dy))
+        else:
+            steps = nominal
         p_c = phases[0].end
         xi = p_c + (xi_end - p_c) * math.exp(-w * sch.remaining)   # the single support's ZMP stays on p_c
         return steps, phases, p_c.copy(), xi
@@ -516,7 +524,7 @@ class BipedController:
         """The support polygon now, and the same shrunk by the margin (memoised per stance)."""
         sch = self.scheduler
         single = sch.phase == "single"
-        key = (self.stance[sch.support],) if single else self._centre_key()
+        key = (self._key(self.stance[sch.support]),) if single else self._centre_key()
         hit = self._support_memo.get(key)
         if hit is None:
             if single:
@@ -567,7 +575,8 @@ class BipedController:
             start = self.stance[side]
             p0 = self._sole_pose(start).translation
             p1 = self._sole_pose(target).translation
-            self.swing = SoleSwing(p0, start.yaw, p1, target.yaw, o.timing.single_support, o.apex_height)
+            self.swing = SoleSwing(p0, start.yaw, p1, target.yaw, o.timing.single_support, o.apex_height,
+                                   o.swing_rise)
             self.swing_target = target
 
         # the ZMP plan and the pendulum

@@ -14,13 +14,15 @@ Given a :class:`~wbik.core.measurement.Measurement` every tick, the biped contro
    plan's CoM is pulled toward the measured one with time constant ``com_tau`` (and never further
    than ``max_com_offset``), so plan and robot cannot drift apart;
 3. lands a foot where it is measured at touch-down relative to the standing foot (``measured_footholds``);
-4. feeds forward the torques of the planned motion: the generalised forces rnea(q, v, a_plan) at
-   the measured configuration and velocity with the plan's acceleration (``inverse_dynamics``; a
-   swinging leg's inertia included; else gravity alone), the soles' contact forces carrying their
-   base rows (:class:`~wbik.core.dynamics.Feedforward` with each sole's corners as contact points)
-   plus what the measured CoM needs beyond the plan's to keep the pendulum's ZMP where it was
-   planned, ω²(c − c_plan) horizontally (the height and the trunk's attitude by a PD), with stance
-   and swing gains (:class:`~wbik.core.dynamics.JointGains`).
+4. feeds forward the torques of the planned motion at the measured configuration and velocity
+   (``inverse_dynamics``; else gravity alone): the soles' contact forces
+   (:class:`~wbik.core.dynamics.Feedforward` with each sole's corners as contact points, inside
+   the friction cones, no corner pulling) carry the base rows of rnea(q, v, a_plan) plus what the
+   measured CoM needs beyond the plan's to keep the pendulum's ZMP where it was planned,
+   ω²(c − c_plan) horizontally (the height and the trunk's attitude by a PD); the joints get the
+   torques that accelerate them as planned with those forces, the base as the forces let it (a
+   plan the soles cannot carry tilts the body instead of rolling a sole onto its edge); with
+   stance and swing gains (:class:`~wbik.core.dynamics.JointGains`).
 """
 
 from __future__ import annotations
@@ -204,16 +206,20 @@ class BipedFeedback:
         if est is None or self._q is None or self._v is None:
             raise RuntimeError("torques() needs an estimate: estimate_base() comes first")
         w2 = self.omega * self.omega
-        a = np.zeros(6)
+        a = np.zeros(6)       # world: the CoM's extra acceleration, the trunk's angular one
         a[0:2] = w2 * (self.com[:2] - plan_com[:2])
         a[2] = o.kp_height * (com_height_target - self.com[2]) - o.kd_height * self.com_velocity[2]
         R = est.rotation
         e_R = pin.log3(base_target.rotation.dot(R.T))
         a[3:6] = o.kp_attitude * e_R - o.kd_attitude * R.dot(est.angular_velocity)
-        gen = None
         if o.inverse_dynamics and plan_acceleration is not None:
-            gen = pin.rnea(self.robot.model, self.data, self._q, self._v, plan_acceleration)
-        tau, kp, kd, _, info = self.feedforward.compute(self._q, None, contacts, None, None, a, gen)
+            # the feedback folded into the plan's base acceleration (base axes: pinocchio's tangent)
+            acc = plan_acceleration.copy()
+            acc[0:3] += R.T.dot(a[0:3])
+            acc[3:6] += R.T.dot(a[3:6])
+            tau, kp, kd, _, info = self.feedforward.compute(self._q, None, contacts, None, None, None, (self._v, acc))
+        else:
+            tau, kp, kd, _, info = self.feedforward.compute(self._q, None, contacts, None, None, a)
         kp[self._arms], kd[self._arms] = self._arm_kp, self._arm_kd
         if o.ankle_kp is not None or o.ankle_kd is not None:
             for foot, down in enumerate(contacts):
