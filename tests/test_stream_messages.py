@@ -143,3 +143,55 @@ def test_a_closed_loop_tick_then_an_open_one_leaves_no_estimate(states):
     assert all(not f.HasField("measured_position") and not f.measured_contact for f in m.feet)
     j = stream_pb2.JointSetpoints.FromString(enc.joints(2, opened, np.zeros(robot.n_joints), 0.002, 6))
     assert len(j.torques) == len(j.kp) == len(j.kd) == 0 and len(j.positions) == robot.n_joints
+
+
+def _ref_biped_state(feet, terrain, n, s, pending, seq, timed_out, c, t, stamp) -> bytes:
+    """The reference with a biped's fields (support, ZMP, margin, CoM, DCM, footsteps) added."""
+    m = stream_pb2.RobotState.FromString(ref_state(feet, terrain, n, s, pending, seq, timed_out, c, t, stamp))
+    p = s.biped
+    m.support, m.zmp_margin = p.phase, p.zmp_margin
+    _ref_vec(m.zmp, p.zmp)
+    _ref_vec(m.com, p.com)
+    _ref_vec(m.dcm, p.dcm)
+    if p.dcm_measured is not None:
+        _ref_vec(m.dcm_measured, p.dcm_measured)
+    for frame, position, yaw, when in p.footsteps:
+        f = m.footsteps.add(frame=frame, yaw=yaw, time=when)
+        _ref_vec(f.position, position)
+    return m.SerializeToString()
+
+
+@pytest.fixture(scope="module")
+def biped_states() -> list:
+    """A G1's ticks: standing, starting, single and double supports, open loop and closed loop in MuJoCo."""
+    from wbik.core.walking.biped_controller import BipedController
+    from wbik.sim import Simulation
+
+    robot = load_robot("g1")
+    ctl = BipedController(robot)
+    out = [ctl.tick(0.002, BaseCommand(0.2) if k > 20 else BaseCommand()) for k in range(700)]
+    closed = BipedController(robot)
+    sim = Simulation.for_robot("g1")
+    sim.reset(closed.q.copy())
+    for k in range(400):
+        s = closed.tick(0.002, BaseCommand(0.2) if k > 20 else BaseCommand(), sim.measure())
+        sim.command(s.motor)
+        sim.step(0.002)
+        out.append(s)
+    phases = {s.biped.phase for s in out}
+    assert {"stand", "start", "left", "right"} <= phases, phases
+    assert any(s.biped.dcm_measured is not None for s in out) and any(not s.biped.footsteps for s in out)
+    return out
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.lists(tick, min_size=1, max_size=30))
+def test_a_bipeds_refilled_state_is_the_bytes_of_a_fresh_one(biped_states, ticks):
+    """The biped's fields too, across phases, footsteps lists of any length and open/closed loop."""
+    robot = load_robot("g1")
+    feet = list(robot.feet)
+    enc = TickMessages(list(robot.joint_names), feet, "flat")
+    for index, n, pending, seq, timed_out, c, t, stamp in ticks:
+        s = biped_states[(index * 37) % len(biped_states)]
+        assert enc.state(n, s, pending, seq, timed_out, c, t, stamp) == \
+            _ref_biped_state(feet, "flat", n, s, pending, seq, timed_out, c, t, stamp)

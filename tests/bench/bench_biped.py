@@ -285,7 +285,9 @@ def realtime_physics(scenario, seconds: float, progress) -> dict:
                 progress(f"real time: {MODEL_NAMES[(robot, model)]}, {name}, {seconds:g} s")
                 t0 = time.monotonic()
                 first = pub.latest().timing
-                while time.monotonic() - t0 < seconds + 2.0 and sim.poll() is None:
+                # commands until the simulator has run its seconds of simulated time (slower than real
+                # time when the machine is loaded), at most five times as long
+                while time.monotonic() - t0 < 5 * seconds + 30.0 and sim.poll() is None:
                     pub.send(_command(spec, time.monotonic() - t0))
                     time.sleep(0.02)
                 last = pub.latest().timing
@@ -295,7 +297,7 @@ def realtime_physics(scenario, seconds: float, progress) -> dict:
                 sim.kill()
     result = next((json.loads(line[6:]) for line in out.splitlines() if line.startswith("RESULT")), None)
     if result is None:
-        raise RuntimeError(f"the simulator reported nothing: {err[-2000:]}")
+        raise RuntimeError(f"the simulator reported nothing (exit {sim.returncode}): {(err or out)[-600:]}")
     total = (last.ticks_total - first.ticks_total) + (last.missed_total - first.missed_total)
     result["missed_share"] = 100.0 * (last.missed_total - first.missed_total) / total if total else float("nan")
     return result
@@ -323,15 +325,31 @@ def sim_child(argv: list[str]) -> int:
                             accel_noise=0.0, encoder_noise=0.0, seed=0, duration=a.seconds, truth=False,
                             menagerie=a.menagerie, menagerie_motors="pd")
     _, _, sim = build_simulation(ns)
+    trace: dict[str, list] = {"t": [], "position": [], "rpy": []}
+
+    class Recorder:
+        """The node's viewer hook: called on the node's own thread after each period (the truth
+        read there, never beside a physics step: MuJoCo's data is not for two threads)."""
+
+        next_t = 0.0
+
+        def is_running(self) -> bool:
+            return True
+
+        def sync(self, s) -> None:
+            if s.time >= self.next_t:
+                tr = s.truth()
+                trace["t"].append(tr.time)
+                trace["position"].append(tr.base_position.tolist())
+                trace["rpy"].append(tr.rpy.tolist())
+                self.next_t = s.time + 0.02
+
+        def close(self) -> None:
+            pass
+
     session = zenoh.open(ZenohOptions(mode="client", connect=[a.connect]).to_config())
-    node = SimNode(sim, session, a.robot, rate=500.0, duration=a.seconds)
-    trace = {"t": [], "position": [], "rpy": []}
-    while not node.finished.is_set():
-        tr = sim.truth()
-        trace["t"].append(tr.time)
-        trace["position"].append(tr.base_position.tolist())
-        trace["rpy"].append(tr.rpy.tolist())
-        time.sleep(0.02)
+    node = SimNode(sim, session, a.robot, rate=500.0, viewer=Recorder(), duration=a.seconds)
+    node.finished.wait()
     node.close()
     session.close()
     rpy, pos = np.array(trace["rpy"]), np.array(trace["position"])
