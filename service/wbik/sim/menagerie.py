@@ -29,13 +29,11 @@ from __future__ import annotations
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-import mujoco
-
 from wbik.core.robot import load_robot
 from wbik.core.walking.terrain import FlatTerrain, Terrain
 
 from .mjcf import standing_configuration
-from .model import IMU_SITE, TOUCH_MARGIN, SimModel, add_world, to_string, touch_site
+from .model import TOUCH_MARGIN, SimModel, add_world, imu_sensors, pd_actuators, strip_visuals, to_string, touch_site
 from .params import PhysicsParams
 
 
@@ -51,34 +49,10 @@ def menagerie_model(path: str | Path, terrain: Terrain | None = None, motors: st
     params = params or PhysicsParams()
     robot = load_robot("go1")
     root = ET.fromstring(path.read_text())
-    for asset in root.findall("asset"):
-        for mesh in asset.findall("mesh"):
-            asset.remove(mesh)
-    for parent in root.iter():
-        for g in [c for c in parent if c.tag == "geom" and c.get("class") == "visual"]:
-            parent.remove(g)
-    for default in root.iter("default"):
-        if default.get("class") == "visual":
-            geom = default.find("geom")
-            if geom is not None and "mesh" in geom.attrib:
-                del geom.attrib["mesh"]
-    for comp in root.findall("compiler"):
-        comp.attrib.pop("meshdir", None)
-    for key in root.findall("keyframe"):
-        root.remove(key)
+    strip_visuals(root)
 
     if motors == "pd":
-        effort = _force_ranges(root)
-        for act in root.findall("actuator"):
-            root.remove(act)
-        actuator = ET.SubElement(root, "actuator")
-        for name in robot.joint_names:
-            lo, hi = effort[name]
-            ET.SubElement(actuator, "general", {
-                "name": name, "joint": name, "gaintype": "fixed",
-                "gainprm": "1", "biastype": "affine", "biasprm": "0 0 0",
-                "ctrllimited": "false", "forcelimited": "true", "forcerange": f"{lo!r} {hi!r}",
-            })
+        pd_actuators(root, robot.joint_names)
     feet_geoms = tuple(foot.split("_")[0] for foot in robot.feet)   # FL_foot → FL
     radius = 0.023
     for body in root.iter("body"):
@@ -86,11 +60,7 @@ def menagerie_model(path: str | Path, terrain: Terrain | None = None, motors: st
             if g.get("name") in feet_geoms:
                 ET.SubElement(body, "site", {"name": touch_site(g.get("name")), "pos": g.get("pos", "0 0 -0.213"),
                                              "size": repr(radius + TOUCH_MARGIN), "group": "5", "rgba": "0 0 0 0"})
-    sensor = root.find("sensor")
-    if sensor is None:
-        sensor = ET.SubElement(root, "sensor")
-    ET.SubElement(sensor, "gyro", {"name": "imu_gyro", "site": IMU_SITE})
-    ET.SubElement(sensor, "accelerometer", {"name": "imu_accel", "site": IMU_SITE})
+    sensor = imu_sensors(root)
     for g in feet_geoms:
         ET.SubElement(sensor, "touch", {"name": touch_site(g), "site": touch_site(g)})
     error = add_world(root, terrain, params)
@@ -101,13 +71,3 @@ def menagerie_model(path: str | Path, terrain: Terrain | None = None, motors: st
         foot_radius=radius, terrain=terrain, params=params, q_stand=standing_configuration(robot, terrain, radius),
         terrain_max_error=error,
     )
-
-
-def _force_ranges(root: ET.Element) -> dict[str, tuple[float, float]]:
-    """Each actuated joint's force range, read from the model as MuJoCo compiles it (classes resolved)."""
-    m = mujoco.MjModel.from_xml_string(ET.tostring(root, encoding="unicode"))
-    out = {}
-    for a in range(m.nu):
-        joint = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, int(m.actuator_trnid[a, 0]))
-        out[joint] = (float(m.actuator_forcerange[a, 0]), float(m.actuator_forcerange[a, 1]))
-    return out

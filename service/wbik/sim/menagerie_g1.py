@@ -27,13 +27,11 @@ from __future__ import annotations
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-import mujoco
-
 from wbik.core.robot import load_robot
 from wbik.core.walking.terrain import FlatTerrain, Terrain
 
 from .mjcf import standing_configuration
-from .model import IMU_SITE, TOUCH_MARGIN, SimModel, to_string, touch_site
+from .model import IMU_SITE, TOUCH_MARGIN, SimModel, imu_sensors, pd_actuators, strip_visuals, to_string, touch_site
 from .params import PhysicsParams
 
 FEET = ("left_ankle_roll_link", "right_ankle_roll_link")
@@ -58,16 +56,7 @@ def menagerie_g1_model(path: str | Path, terrain: Terrain | None = None, motors:
     scene = ET.fromstring((folder / "scene_mjx.xml").read_text())
     robot = load_robot("g1")
 
-    for asset in root.findall("asset"):
-        for mesh in asset.findall("mesh"):
-            asset.remove(mesh)
-    for parent in root.iter():
-        for g in [c for c in parent if c.tag == "geom" and c.get("class") == "visual"]:
-            parent.remove(g)
-    for comp in root.findall("compiler"):
-        comp.attrib.pop("meshdir", None)
-    for el in root.findall("keyframe"):
-        root.remove(el)
+    strip_visuals(root)
     opt = root.find("option")
     if opt is None:
         opt = ET.SubElement(root, "option")
@@ -95,43 +84,15 @@ def menagerie_g1_model(path: str | Path, terrain: Terrain | None = None, motors:
             "name": touch_site(foot), "type": "box", "pos": f"{cx!r} {cy!r} {cz!r}",
             "size": f"{hx + TOUCH_MARGIN!r} {hy + TOUCH_MARGIN!r} {hz + TOUCH_MARGIN!r}", "group": "5",
             "rgba": "0 0 0 0"})
-    sensor = root.find("sensor")
-    if sensor is None:
-        sensor = ET.SubElement(root, "sensor")
-    ET.SubElement(sensor, "gyro", {"name": "imu_gyro", "site": IMU_SITE})
-    ET.SubElement(sensor, "accelerometer", {"name": "imu_accel", "site": IMU_SITE})
+    sensor = imu_sensors(root)
     for foot in FEET:
         ET.SubElement(sensor, "touch", {"name": touch_site(foot), "site": touch_site(foot)})
 
     if motors == "pd":
-        effort = _force_ranges(root)
-        for act in root.findall("actuator"):
-            root.remove(act)
-        actuator = ET.SubElement(root, "actuator")
-        for name in robot.joint_names:
-            lo, hi = effort[name]
-            ET.SubElement(actuator, "general", {
-                "name": name, "joint": name, "gaintype": "fixed", "gainprm": "1", "biastype": "affine",
-                "biasprm": "0 0 0", "ctrllimited": "false", "forcelimited": "true", "forcerange": f"{lo!r} {hi!r}",
-            })
+        pd_actuators(root, robot.joint_names)
     return SimModel(
         name="menagerie_g1" + ("" if motors == "pd" else "_servo"), xml=to_string(root),
         joint_names=tuple(robot.joint_names), feet=FEET, foot_geoms=FOOT_GEOMS, foot_sites=FEET,
         base_body="pelvis", motors=motors, foot_radius=SOLE_DEPTH, terrain=terrain, params=params,
         q_stand=standing_configuration(robot, terrain, SOLE_DEPTH),
     )
-
-
-def _force_ranges(root: ET.Element) -> dict[str, tuple[float, float]]:
-    """Each actuated joint's force limit as MuJoCo compiles the model (``actuatorfrcrange``, classes resolved)."""
-    m = mujoco.MjModel.from_xml_string(ET.tostring(root, encoding="unicode"))
-    out = {}
-    for j in range(m.njnt):
-        name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j)
-        if m.jnt_actfrclimited[j]:
-            out[name] = (float(m.jnt_actfrcrange[j, 0]), float(m.jnt_actfrcrange[j, 1]))
-    for a in range(m.nu):  # and the actuators' own, where a joint has none
-        joint = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, int(m.actuator_trnid[a, 0]))
-        if joint not in out:
-            out[joint] = (float(m.actuator_forcerange[a, 0]), float(m.actuator_forcerange[a, 1]))
-    return out

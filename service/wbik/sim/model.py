@@ -105,3 +105,64 @@ def add_world(root: ET.Element, terrain: Terrain, params: PhysicsParams) -> floa
 def to_string(root: ET.Element) -> str:
     ET.indent(root)
     return ET.tostring(root, encoding="unicode")
+
+
+def imu_sensors(root: ET.Element) -> ET.Element:
+    """The model's ``<sensor>`` section (made if missing) with the IMU's gyro and accelerometer at ``IMU_SITE``."""
+    sensor = root.find("sensor")
+    if sensor is None:
+        sensor = ET.SubElement(root, "sensor")
+    ET.SubElement(sensor, "gyro", {"name": "imu_gyro", "site": IMU_SITE})
+    ET.SubElement(sensor, "accelerometer", {"name": "imu_accel", "site": IMU_SITE})
+    return sensor
+
+
+def pd_actuators(root: ET.Element, joint_names) -> None:
+    """Replace the model's actuators by one torque motor per joint (the PD runs outside MuJoCo), each limited to
+    the joint's force range as MuJoCo compiles the original model."""
+    effort = force_ranges(root)
+    for act in root.findall("actuator"):
+        root.remove(act)
+    actuator = ET.SubElement(root, "actuator")
+    for name in joint_names:
+        lo, hi = effort[name]
+        ET.SubElement(actuator, "general", {
+            "name": name, "joint": name, "gaintype": "fixed", "gainprm": "1", "biastype": "affine",
+            "biasprm": "0 0 0", "ctrllimited": "false", "forcelimited": "true", "forcerange": f"{lo!r} {hi!r}",
+        })
+
+
+def force_ranges(root: ET.Element) -> dict[str, tuple[float, float]]:
+    """Each actuated joint's force limit as MuJoCo compiles the model (classes resolved): the joint's
+    ``actuatorfrcrange`` where it has one, else its actuator's ``forcerange``."""
+    m = mujoco.MjModel.from_xml_string(ET.tostring(root, encoding="unicode"))
+    out = {}
+    for j in range(m.njnt):
+        if m.jnt_actfrclimited[j]:
+            name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j)
+            out[name] = (float(m.jnt_actfrcrange[j, 0]), float(m.jnt_actfrcrange[j, 1]))
+    for a in range(m.nu):
+        joint = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, int(m.actuator_trnid[a, 0]))
+        if joint not in out:
+            out[joint] = (float(m.actuator_forcerange[a, 0]), float(m.actuator_forcerange[a, 1]))
+    return out
+
+
+def strip_visuals(root: ET.Element) -> None:
+    """Drop a Menagerie model's meshes, its visual-class geoms (and their default's mesh), the compiler's mesh
+    folder and the keyframes: what is left collides and has mass, and loads without the mesh files."""
+    for asset in root.findall("asset"):
+        for mesh in asset.findall("mesh"):
+            asset.remove(mesh)
+    for parent in root.iter():
+        for g in [c for c in parent if c.tag == "geom" and c.get("class") == "visual"]:
+            parent.remove(g)
+    for default in root.iter("default"):
+        if default.get("class") == "visual":
+            geom = default.find("geom")
+            if geom is not None and "mesh" in geom.attrib:
+                del geom.attrib["mesh"]
+    for comp in root.findall("compiler"):
+        comp.attrib.pop("meshdir", None)
+    for key in root.findall("keyframe"):
+        root.remove(key)
