@@ -187,7 +187,8 @@ def test_a_biped_walks_refuses_what_it_cannot_follow_and_stops_on_the_timeout(ro
         while time.monotonic() < deadline and not {"left", "right", "double"} <= seen:
             pub.put(walk.SerializeToString())
             m = states.wait(lambda m: m.command_sequence == 3, 0.05)
-            if m is not None:
+            # (a state of a timeout, the commands late on a loaded machine, stops or slows the walk)
+            if m is not None and not m.command_timed_out:
                 seen.add(m.support)
                 if m.support in ("left", "right"):
                     assert m.zmp_margin >= margin - 1e-9 and len(m.footsteps) >= 1

@@ -1,9 +1,13 @@
 """The biped walking controller: base command in, a balanced two-footed gait out, once per control tick.
 
 It offers what :class:`~wbik.core.walking.controller.WalkingController` offers the streaming
-service and the simulator (``tick(dt, command, measurement)``, ``check_command``, ``set_feet``,
-``base``, ``scheduler``, ``base_target``, ``feedback``, ``q``), for a robot with two flat soles
-(:mod:`.soles`). One :meth:`BipedController.tick`:
+service and the simulator (``tick(dt, command, measurement, measurement_age)``, ``state``,
+``resume``, ``fall_reason``, ``check_command``, ``set_feet``, ``base``, ``scheduler``,
+``base_target``, ``feedback``, ``q``), for a robot with two flat soles (:mod:`.soles`), and closes
+the loop by the same rules: a measurement fused once and propagated over its age, the plan anchored
+on the robot where it stands when the loop closes, standing while measurements are lost, a fall
+(:class:`~wbik.core.walking.controller.FallOptions`) leaving the motors only damping until
+:meth:`BipedController.resume`. One :meth:`BipedController.tick`:
 
 1. the command, clamped to the robot's envelope (:class:`BipedEnvelope`), ramps the base
    integrator's velocity (acceleration-limited, :mod:`.base_command`);
@@ -41,8 +45,9 @@ from .base_command import BaseCommand, BaseIntegrator, BaseLimits, BaseState
 from .biped_feedback import BipedFeedback, BipedFeedbackOptions
 from .biped_gait import BipedScheduler, BipedTiming
 from .biped_tracking import BipedIK, BipedTrackingOptions
-from .controller import WalkingState
+from .controller import FallOptions, WalkingState
 from .dcm import LipmPlan, ZmpPhase, phase_end_dcm, reference, start_zmp
+from .fall import fall_reason
 from .footsteps import LEFT, RIGHT, Footstep, FootstepOptions, FootstepPlanner, compose, first_side, offsets_from_stance
 from .sole_swing import SoleSwing
 from .soles import Sole, margin, robot_soles, shrink, support_polygon
@@ -95,6 +100,7 @@ class BipedOptions:
     footsteps: FootstepOptions = field(default_factory=FootstepOptions)
     tracking: BipedTrackingOptions = field(default_factory=BipedTrackingOptions)
     feedback: BipedFeedbackOptions = field(default_factory=BipedFeedbackOptions)
+    fall: FallOptions = field(default_factory=FallOptions)
 
 
 @dataclass
@@ -210,6 +216,15 @@ class BipedController:
         self.q = self.tracker.settle(q0.copy(), self._feet_order(self.sole_targets), self.com_target, self.base_target)
         self.last_step = StepInfo()
         self.feedback.reset(initial_xy=(float(self.base_target.translation[0]), float(self.base_target.translation[1])))
+        self._contacts = [True, True]   # robot.feet order, of the last tick
+        self._vels = [np.zeros(3), np.zeros(3)]  # per side, the soles' target velocities of the last tick
+        self.fall_reason = ""           # set when a fall is detected; cleared by resume()
+        self._fall_time = 0.0           # how long the estimate has been beyond a fall limit (s)
+        self._was_closed = False        # a measurement closed the loop once
+        self._measured_at = -math.inf   # controller time of the last tick with a measurement
+        self._fused_at = -math.inf      # controller time the newest fused measurement was first handed
+        self._fused_now = False         # this tick fused a new measurement
+        self._anchored_now = False      # this tick anchored the plan on the robot
 
     # -- geometry -------------------------------------------------------------------------------
     def _ground(self, x: float, y: float) -> float:
@@ -538,23 +553,39 @@ class BipedController:
         return hit
 
     # -- the tick -------------------------------------------------------------------------------
-    def tick(self, dt: float, command: BaseCommand | None = None,
-             measurement: Measurement | None = None) -> BipedWalkingState:
+    def tick(self, dt: float, command: BaseCommand | None = None, measurement: Measurement | None = None,
+             measurement_age: float | None = None) -> BipedWalkingState:
+        """Advance the plan by ``dt`` and return the setpoints (see the module docstring).
+
+        As :meth:`WalkingController.tick <wbik.core.walking.controller.WalkingController.tick>`: a
+        ``measurement`` is fused once and the estimate propagated by ``measurement_age`` (None: the
+        controller's own time since it was first handed); the first one, or the first after
+        ``feedback.estimate_hold`` without any, anchors the plan on the robot where it stands; once the
+        loop was closed, ticks without one stand the robot; a fall seen in the estimate
+        (:class:`~wbik.core.walking.controller.FallOptions`) leaves the motors only damping until
+        :meth:`resume`."""
         if not (dt > 0 and math.isfinite(dt)):
             raise ValueError(f"dt must be positive and finite, got {dt!r}")
-        o, sch = self.options, self.scheduler
+        o, fb = self.options, self.feedback
         cmd = command or BaseCommand()
-        vx, vy, wz = o.envelope.clamp(cmd.vx, cmd.vy, cmd.wz) if cmd.gait != "stand" else (0.0, 0.0, 0.0)
-        if sch.phase in ("stop", "stand") and cmd.gait == "stand":
-            vx = vy = wz = 0.0
-        cmd_c = BaseCommand(vx, vy, wz, cmd.height, cmd.roll, cmd.pitch, cmd.gait)
         self.time += dt
         self._dt = dt
         est = None
         if measurement is not None:
-            standing = [self.stance[side] for side, down in zip((LEFT, RIGHT), sch.contacts) if down]
-            est = self.feedback.estimate_base(measurement, dt, sch, self.terrain, standing)
-            self.feedback.anchor(self.lipm, dt)
+            est = self._observe(measurement, dt, measurement_age)
+            if self.fall_reason or self._fallen(est, dt):
+                return self._safe_tick(est)
+            fb.anchor(self.lipm, dt)
+        elif self.fall_reason:
+            return self._safe_tick(None)  # fallen and unmeasured: still only damping
+        elif fb.fused is not None and self.time - self._measured_at > fb.options.estimate_hold:
+            fb.reset()  # measurements gone for longer than the hold: the next one anchors the plan again
+        lost = est is None and self._was_closed
+        sch = self.scheduler
+        vx, vy, wz = o.envelope.clamp(cmd.vx, cmd.vy, cmd.wz) if cmd.gait != "stand" and not lost else (0.0, 0.0, 0.0)
+        if sch.phase in ("stop", "stand") and cmd.gait == "stand":
+            vx = vy = wz = 0.0
+        cmd_c = BaseCommand(vx, vy, wz, cmd.height, cmd.roll, cmd.pitch, "stand" if lost else cmd.gait)
         b = self.base.step(dt, cmd_c)
         self._update_requests(cmd_c, b)
 
@@ -624,24 +655,127 @@ class BipedController:
             raw = (v_plan - self._v_plan) / dt
             tau = o.feedback.acceleration_tau
             a = 1.0 - math.exp(-dt / tau) if tau > 0 else 1.0
-            self._a_plan = raw if self._a_plan is None else self._a_plan + a * (raw - self._a_plan)
-        self._v_plan = v_plan
+            self._a_plan = a * raw if self._a_plan is None else self._a_plan + a * (raw - self._a_plan)
+        # the tick that anchored the plan steps the IK from the measured configuration onto the plan's
+        # targets: a correction, not a motion (its velocity would read as an acceleration spike next tick)
+        self._v_plan = None if self._anchored_now else v_plan
         accel = self._a_plan
-        motor, ff_status = self._motor(q_prev, dt, contacts, measurement, est, com_prev, accel)
+        q_from_motor = q_next if self._anchored_now else q_prev  # anchored: no setpoint velocity for the correction
+        motor, ff_status = self._motor(q_from_motor, dt, contacts, est, lost, com_prev, accel)
         self._report_plan = self._report(p, poly, future)
-        return self._state(contacts, vels, motor, est, ff_status)
+        self._contacts, self._vels = contacts, vels
+        state = self._state(contacts, vels, motor, est, ff_status)
+        state.measurements_lost, state.anchored = lost, self._anchored_now
+        state.measurement_fused = est is not None and self._fused_now
+        return state
 
-    def _motor(self, q_prev: np.ndarray, dt: float, contacts: list[bool], measurement: Measurement | None,
-               est: BaseEstimate | None, plan_com: np.ndarray,
-               accel: np.ndarray | None) -> tuple[MotorCommand, str]:
+    # -- the closed loop's events: anchoring, falls ----------------------------------------------
+    def _observe(self, measurement: Measurement, dt: float, age: float | None) -> BaseEstimate:
+        """Fuse ``measurement`` (once) and propagate the estimate to this tick; anchor the plan on the
+        robot when the loop closes (for the first time, after a gap, after a resume)."""
+        fb, sch = self.feedback, self.scheduler
+        anchor = fb.fused is None
+        if anchor:  # the estimate starts where the plan is (the robot's absolute position is not observable)
+            fb.reset(initial_xy=(self.base.state.x, self.base.state.y))
+        new = fb.fused is None or measurement.time > fb.fused.time
+        if new:
+            self._fused_at = self.time
+        self._fused_now = new
+        if age is None:  # no clock given: a repeat has aged since it was fused
+            age = self.time - self._fused_at
+        standing = [self.stance[side] for side, down in zip((LEFT, RIGHT), sch.contacts) if down]
+        est = fb.estimate_base(measurement, dt, sch, self.terrain, standing, age)
+        self._measured_at = self.time
+        self._was_closed = True
+        if anchor:
+            self._anchor_on_robot()
+        self._anchored_now = anchor
+        return est
+
+    def _anchor_on_robot(self) -> None:
+        """Start the plan where the robot stands, at rest: both feet down where they are measured, the
+        pendulum at the measured CoM, still, the IK from the measured configuration (the first setpoints
+        are the measured joints). A walk in progress is dropped; a command in force walks from standing."""
+        fb, o = self.feedback, self.options
+        self.stance = fb.measured_feet()
+        self.scheduler = BipedScheduler(o.timing)
+        self.swing = self.swing_target = None
+        self._landed = [None, None]
+        self._start_zmp = self._stop_from = None
+        self._v_plan = self._a_plan = None
+        fb.place(self.stance)
+        self.lipm = LipmPlan(fb.com[:2], self.com_height, o.dcm_gain, o.zmp_margin, self._gravity)
+        b = self.base.state
+        b.vx = b.vy = b.wz = 0.0
+        self.sole_targets, self._vels = self._sole_poses(0.0)
+        self.com_target = self._com_target()
+        self.base_target = self._base_pose()
+        b.x, b.y = float(self.base_target.translation[0]), float(self.base_target.translation[1])
+        b.yaw = self._heading(self.sole_targets)
+        self.q = fb.measured_configuration()
+
+    def _fallen(self, est: BaseEstimate, dt: float) -> bool:
+        """True once the estimate has been beyond a fall limit (``options.fall``) for its ``persist``."""
+        f = self.options.fall
+        if not f.enabled:
+            return False
+        why = fall_reason(est, self.terrain, float(self.base_target.translation[2]), f.tilt, f.height_share)
+        self._fall_time = self._fall_time + dt if why else 0.0
+        if why and (self._fall_time >= f.persist or self._anchored_now):  # closing on a fallen robot: at once
+            self.fall_reason = why
+            self.swing = self.swing_target = None
+            self.scheduler = BipedScheduler(self.options.timing)
+            b = self.base.state
+            b.vx = b.vy = b.wz = 0.0
+            return True
+        return False
+
+    def resume(self) -> bool:
+        """Leave the fall's safe mode: the next measured tick anchors the plan on the robot as it stands.
+        False when the robot had not fallen."""
+        if not self.fall_reason:
+            return False
+        self.fall_reason = ""
+        self._fall_time = 0.0
+        self.feedback.reset()
+        return True
+
+    def _safe_tick(self, est: BaseEstimate | None) -> BipedWalkingState:
+        """After a fall: every motor damps (kp 0, its standing kd, q̇ 0, τ 0) around the measured joints
+        (the last ones, without a measurement); commands wait for resume()."""
+        r = self.robot
+        if est is not None:
+            self.q = self.feedback.measured_configuration()
+        joints = self.q[r.idx_q].copy()
+        zero = np.zeros(r.n_joints)
+        motor = MotorCommand(joints, zero, zero.copy(), self.feedback.damping_gains(), zero.copy())
+        self.last_step = StepInfo()
+        self._vels = [np.zeros(3), np.zeros(3)]
+        state = self._state(self._contacts, self._vels, motor, est, "")
+        state.fall_reason, state.anchored = self.fall_reason, self._anchored_now
+        state.measurement_fused = est is not None and self._fused_now
+        return state
+
+    def state(self) -> BipedWalkingState:
+        """The controller's state now, without a tick (the setpoints of the last one)."""
+        return self._state(self._contacts, self._vels, None, None, "")
+
+    def _motor(self, q_prev: np.ndarray, dt: float, contacts: list[bool], est: BaseEstimate | None, lost: bool,
+               plan_com: np.ndarray, accel: np.ndarray | None) -> tuple[MotorCommand, str]:
+        """Per joint: the setpoint, its velocity, the gains and the feedforward torque. Closed loop: the
+        feedforward on the measured robot; measurements lost: gravity on the plan's configuration; never
+        measured: positions and velocities only."""
         r = self.robot
         joints = self.q[r.idx_q]
         dq = (joints - q_prev[r.idx_q]) / dt
-        if measurement is None or est is None or not self.options.feedback.feedforward:
+        if not self.options.feedback.feedforward or (est is None and not lost):
             zero = np.zeros(r.n_joints)
             return MotorCommand(joints.copy(), dq, zero, zero.copy(), zero.copy()), ""
-        tau, kp, kd, status = self.feedback.torques(contacts, plan_com, float(self.com_target[2]), self.base_target,
-                                                    accel)
+        if est is None:
+            tau, kp, kd, status = self.feedback.standing_torques(self.q, contacts)
+        else:
+            tau, kp, kd, status = self.feedback.torques(contacts, plan_com, float(self.com_target[2]),
+                                                        self.base_target, accel)
         return MotorCommand(joints.copy(), dq, kp, kd, tau), status
 
     def _report(self, p: np.ndarray, poly: np.ndarray, future: list[Footstep]) -> BipedPlan:

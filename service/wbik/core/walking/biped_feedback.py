@@ -58,6 +58,9 @@ class BipedFeedbackOptions:
     max_com_offset: float = 0.03       # m: largest |plan − measured| CoM in the plane
     measured_footholds: bool = True    # a landed foot stands where it is measured (reached at foothold_speed)
     foothold_speed: float = 0.1        # m/s (rad/s): how fast a standing foot's target moves to where it landed
+    # s without any measurement after which the estimate is dropped: the next measurement anchors the plan on
+    # the robot again (shorter gaps: the estimate goes on)
+    estimate_hold: float = 0.5
     acceleration_tau: float = 0.01     # s: the plan's acceleration (finite differences) low-passed over this
     feedforward: bool = True           # send τ = the motion's torques + the soles' contact forces
     inverse_dynamics: bool = True      # the plan's accelerations in the feedforward (else gravity only)
@@ -105,9 +108,13 @@ class BipedFeedback:
             by_foot[side_foot[s]] = np.column_stack([sole.corners, np.full(len(sole.corners), -sole.depth)])
         self.feedforward = Feedforward(robot, o.forces, by_foot)
         self.data = robot.model.createData()
-        self.estimate: BaseEstimate | None = None
+        self.estimate: BaseEstimate | None = None    # at the tick (propagated)
+        self.fused: BaseEstimate | None = None       # at the newest measurement fused
+        self.measurement: Measurement | None = None  # the newest measurement fused
+        self.age = 0.0                               # from its instant to the tick (s)
         self.last_dcm: np.ndarray | None = None
         self.com = np.zeros(3)
+        self._com_robot = np.zeros(3)  # the measured CoM in the estimate's world (before its placement on the plan)
         self.com_velocity = np.zeros(3)
         self._q: np.ndarray | None = None
         self._v: np.ndarray | None = None
@@ -131,7 +138,8 @@ class BipedFeedback:
         if initial_xy is not None:
             opts = replace(opts, initial_xy=(float(initial_xy[0]), float(initial_xy[1])))
         self.estimator = BaseEstimator(self.robot, opts)
-        self.estimate = None
+        self.estimate = self.fused = self.measurement = None
+        self.age = 0.0
         self.last_dcm = None
 
     def _feet(self, per_side: list[_T]) -> list[_T]:
@@ -139,34 +147,64 @@ class BipedFeedback:
         return [per_side[0], per_side[1]] if self.side_foot[LEFT] == 0 else [per_side[1], per_side[0]]
 
     def estimate_base(self, measurement: Measurement, dt: float, scheduler: BipedScheduler,
-                      terrain: Terrain | None, stance: list[Footstep] | None = None) -> BaseEstimate:
-        """Update the estimate; ``stance``: the plan's footsteps of the feet it stands on now (the
-        measured CoM and DCM are placed on them), none: left in the estimate's world."""
-        contacts = self._feet(scheduler.contacts)
-        phases = self._feet(scheduler.leg_phases())
-        progress = planned_progress(scheduler.gait, phases, contacts)
-        est = self.estimator.update(measurement, dt, contacts, progress, terrain)
-        self.estimate = est
+                      terrain: Terrain | None, stance: list[Footstep] | None = None, age: float = 0.0) -> BaseEstimate:
+        """The base at this tick: ``measurement`` fused when it is newer than the last one fused (a repeat
+        is not fused twice), then propagated by ``age`` (the time from its instant to the tick); the
+        measured CoM and DCM with it, placed on ``stance`` (the plan's footsteps of the feet it stands on
+        now; none: left in the estimate's world)."""
+        if self.fused is None or measurement.time > self.fused.time:
+            contacts = self._feet(scheduler.contacts)
+            progress = planned_progress(scheduler.gait, self._feet(scheduler.leg_phases()), contacts)
+            self.fused = self.estimator.update(measurement, dt, contacts, progress, terrain)
+            self.measurement = measurement
+        self.age = max(0.0, float(age))
+        est = self.estimate = self.fused.propagated(self.age)
         r, m, d = self.robot, self.robot.model, self.data
-        q = r.clip(r.make_q(est.position, est.quat_xyzw, np.asarray(measurement.joint_positions, dtype=float)))
+        q = self.measured_configuration()
         v = np.zeros(r.nv)
-        R = est.rotation
-        v[0:3] = R.T.dot(est.linear_velocity)
+        v[0:3] = est.rotation.T.dot(est.linear_velocity)
         v[3:6] = est.angular_velocity
-        dq = measurement.joint_velocities
+        dq = self.measurement.joint_velocities if self.measurement is not None else None
         if dq is not None:
             v[r.idx_v] = dq
         pin.centerOfMass(m, d, q, v)
-        self.com, self.com_velocity = d.com[0].copy(), d.vcom[0].copy()
+        self._com_robot, self.com_velocity = d.com[0].copy(), d.vcom[0].copy()
         self._q, self._v = q, v
+        self.place(stance)
+        return est
+
+    def measured_configuration(self) -> np.ndarray:
+        """q (nq) of the robot at the tick: the estimated base and the newest measurement's encoders moved on
+        by their velocities over its age, clipped into the joint limits."""
+        est, m, r = self.estimate, self.measurement, self.robot
+        if est is None or m is None:
+            raise RuntimeError("no measurement fused yet")
+        joints = np.asarray(m.joint_positions, dtype=float)
+        if self.age > 0.0 and m.joint_velocities is not None:
+            joints = joints + np.asarray(m.joint_velocities, dtype=float) * self.age
+        return r.clip(r.make_q(est.position, est.quat_xyzw, joints))
+
+    def place(self, stance: list[Footstep] | None) -> None:
+        """The measured CoM and DCM placed on the plan's standing footsteps ``stance`` (see the module
+        docstring; none: in the estimate's world)."""
+        m, d = self.robot.model, self.data
         self.offset = np.zeros(2)
         if stance:
             shift = [np.array([f.x, f.y]) - pin.updateFramePlacement(m, d, self._fids[f.side]).translation[:2]
                      for f in stance]
             self.offset = np.mean(shift, axis=0)
+        self.com = self._com_robot.copy()
         self.com[:2] += self.offset
         self.last_dcm = self.com[:2] + self.com_velocity[:2] / self.omega
-        return est
+
+    def measured_feet(self) -> list[Footstep]:
+        """Per side: the foot where the last estimate puts it (the frames of estimate_base's kinematics)."""
+        out = []
+        for side in (LEFT, RIGHT):
+            M = pin.updateFramePlacement(self.robot.model, self.data, self._fids[side])
+            p, R = M.translation, M.rotation
+            out.append(Footstep(side, float(p[0]), float(p[1]), math.atan2(R[1, 0], R[0, 0])))
+        return out
 
     def dcm(self) -> np.ndarray | None:
         """The measured DCM (x, y) for the tracking law, when the options use it."""
@@ -220,6 +258,25 @@ class BipedFeedback:
             tau, kp, kd, _, info = self.feedforward.compute(self._q, None, contacts, None, None, None, (self._v, acc))
         else:
             tau, kp, kd, _, info = self.feedforward.compute(self._q, None, contacts, None, None, a)
+        self._override_gains(kp, kd, contacts)
+        return tau, kp, kd, info.status
+
+    def standing_torques(self, q: np.ndarray, contacts: list[bool]) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
+        """(tau, kp, kd, status) holding the plan's configuration ``q`` still: gravity on the soles, no
+        feedback (measurements lost: the robot, standing, keeps its load without a jump of torque)."""
+        tau, kp, kd, _, info = self.feedforward.compute(q, None, contacts)
+        self._override_gains(kp, kd, contacts)
+        return tau, kp, kd, info.status
+
+    def damping_gains(self) -> np.ndarray:
+        """kd of every joint with both feet down (the safe mode after a fall: kp 0, these kd)."""
+        kp, kd = self.feedforward.gains([True, True])
+        self._override_gains(kp, kd, [True, True])
+        return kd
+
+    def _override_gains(self, kp: np.ndarray, kd: np.ndarray, contacts: list[bool]) -> None:
+        """The arms' own gains, and the standing ankles' (options) where set."""
+        o = self.options
         kp[self._arms], kd[self._arms] = self._arm_kp, self._arm_kd
         if o.ankle_kp is not None or o.ankle_kd is not None:
             for foot, down in enumerate(contacts):
@@ -229,4 +286,3 @@ class BipedFeedback:
                         kp[j] = o.ankle_kp
                     if o.ankle_kd is not None:
                         kd[j] = o.ankle_kd
-        return tau, kp, kd, info.status

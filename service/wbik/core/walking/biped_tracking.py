@@ -69,7 +69,6 @@ class BipedIK:
         self.velocity = JointVelocityLimit(robot, 0.002, o.velocity_scale)
         self.solver = IKSolver(robot, tasks, [JointPositionLimit(robot), self.velocity],
                                damping=o.damping, backend=o.backend)
-        self.solver.builder.shaping(True)
 
     def _weights(self, stance: list[bool]) -> None:
         o = self.options
@@ -129,5 +128,4 @@ class BipedIK:
                     break
         finally:
             s.add_limit(self.velocity)
-            s.builder.shaping(True)
         return q
