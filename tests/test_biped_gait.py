@@ -231,7 +231,7 @@ def test_commands_outside_the_envelope_or_for_four_legs_are_refused():
     ctl.check_command(BaseCommand(vx=env.max_vx, vy=-env.max_vy, wz=env.max_wz, gait="walk"))
     for bad in [BaseCommand(vx=env.max_vx + 0.01), BaseCommand(vx=-env.max_vx_backward - 0.01),
                 BaseCommand(vy=env.max_vy * 1.1), BaseCommand(wz=-env.max_wz - 0.1)]:
-        with pytest.raises(ValueError, match="outside robot 'g1''s walking envelope"):
+        with pytest.raises(ValueError, match="outside the walking envelope of robot 'g1'"):
             ctl.check_command(bad)
     with pytest.raises(ValueError, match="for four legs"):
         ctl.check_command(BaseCommand(gait="trot"))

@@ -67,20 +67,20 @@ def test_sim_help_names_the_exit_codes_it_returns():
 
 
 @pytest.mark.slow
-def test_a_humanoid_says_it_stands_and_a_walk_it_refuses_is_a_mistake_with_the_services_reason(tmp_path):
-    """Talos stands and balances: its start line names no gait, `wbik walk --vx 0.3` is exit 2 with
-    the service's own reason (not "an access policy"), and one solve is "1 request"."""
+def test_a_humanoid_says_it_walks_and_a_walk_it_refuses_is_a_mistake_with_the_services_reason(tmp_path):
+    """Talos walks with the biped gait: its start line says so, `wbik walk --vx 0.9` (beyond its envelope)
+    is exit 2 with the service's own reason (not "an access policy"), and one solve is "1 request"."""
     ep = f"tcp/127.0.0.1:{free_port()}"
     serve = subprocess.Popen([WBIK, "serve", "--robot", "talos", "--listen", ep, "--no-log", "--no-cpu-latency"],
                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=USER_ENV)
     try:
         assert "serving wbik/talos/solve" in serve.stdout.readline()
         stream_line = serve.stdout.readline()
-        assert "(stands and balances on its 2 feet, terrain flat)" in stream_line and "gait" not in stream_line
-        walk = wbik("walk", "--robot", "talos", "--connect", ep, "--vx", "0.3", "--duration", "1")
+        assert "(biped gait walk, terrain flat)" in stream_line, stream_line
+        walk = wbik("walk", "--robot", "talos", "--connect", ep, "--vx", "0.9", "--duration", "1")
         assert walk.returncode == Exit.USAGE, walk.stderr
         assert walk.stderr.count("\n") == 1 and "wbik walk: error: the service rejected" in walk.stderr
-        assert "does not walk: it stands and balances" in walk.stderr and "access policy" not in walk.stderr
+        assert "outside the walking envelope of robot 'talos'" in walk.stderr and "access policy" not in walk.stderr
         solve = wbik("solve", "--robot", "talos", "--connect", ep, "--foot", "left_sole_link=0,0.1,0")
         assert solve.returncode in (Exit.OK, Exit.NOT_MET), solve.stderr
     finally:

@@ -294,8 +294,8 @@ class BipedController:
                              "'walk', 'stand' or none)")
         env = self.options.envelope
         if not env.contains(cmd.vx, cmd.vy, cmd.wz):
-            raise ValueError(f"command (vx {cmd.vx:g}, vy {cmd.vy:g}, wz {cmd.wz:g}) is outside robot "
-                             f"{self.robot.name!r}'s walking envelope: {env.describe()}")
+            raise ValueError(f"command (vx {cmd.vx:g}, vy {cmd.vy:g}, wz {cmd.wz:g}) is outside the walking "
+                             f"envelope of robot {self.robot.name!r}: {env.describe()}")
 
     def set_gait(self, name: str) -> None:
         """``walk`` steps (in place at a zero command, with auto_stand off); ``stand`` stops at the next touch-down."""

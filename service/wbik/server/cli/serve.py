@@ -477,9 +477,12 @@ def cmd_serve(args) -> int:
         ns, so = sup.namespace, opts.stream
         idle = f"idle at {so.idle_rate:g} Hz without subscribers" if so.idle_rate > 0 else "never idle"
         where = describe(opts.stream_placement)
-        # the gaits are for four feet: a robot with another number stands and balances (the walking controller's rule)
+        # the gaits are for four feet, the biped gait for two soles (walking.factory); other robots stand and balance
+        from wbik.core.walking.factory import is_biped
+
         n_feet = len(sup.robot.feet)
-        gait = f"gait {so.gait}" if n_feet == 4 else f"stands and balances on its {n_feet} feet"
+        gait = (f"gait {so.gait}" if n_feet == 4 else "biped gait walk" if is_biped(sup.robot)
+                else f"stands and balances on its {n_feet} feet")
         print(f"wbik: walking stream {protocol.cmd_base(ns)} → {protocol.joints(ns)}, {protocol.state(ns)} at "
               f"{so.rate:g} Hz ({gait}, terrain {so.terrain}); {idle}" + (f"; on {where}" if where else ""),
               flush=True)
