@@ -20,6 +20,14 @@ mass, α of the body, world) as the wrench (m·a, I_G·α) with I_G the centroid
 
 A QP that fails is reported in :class:`FeedforwardInfo` and τ falls back to the joints' gravity
 g_joints(q) (flagged); τ is clipped to the URDF effort limits, the clipped joints counted.
+
+**Flat soles.** A foot given ``contact_points`` (a k × 3 array in its frame: a sole's corners)
+touches the ground at those points instead of its frame's origin: each corner j of stance foot i
+carries a force f_ij in its friction cone, its Jacobian is the frame's linear one moved to the
+corner, J_ij = J_i,lin − [R_i r_ij]× J_i,ang (world axes), and the balance reads
+Σ J_ij,baseᵀ f_ij = g_base + w_extra. The corners' forces are a contact wrench whose centre of
+pressure lies in the sole (f_n ≥ 0 at every corner), so a sole holds the moments two points
+cannot (the feet's ``forces`` reported are each sole's net force).
 """
 
 from __future__ import annotations
@@ -61,6 +69,8 @@ class FeedforwardInfo:
     fallback: bool                 # τ is gravity-only for the joints (the QP failed)
     saturated: int = 0             # joints whose τ was clipped to the effort limit
     message: str = ""
+    # with contact points (soles): each stance foot's points' forces in turn (world, N), k × 3
+    contact_forces: np.ndarray | None = None
 
 
 class HasNormal(Protocol):
@@ -76,7 +86,10 @@ FeedforwardResult = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, Feedfo
 class Feedforward:
     """Per robot: its pinocchio Data and buffers, made once; :meth:`compute` per tick."""
 
-    def __init__(self, robot: Robot, options: FeedforwardOptions | None = None):
+    def __init__(self, robot: Robot, options: FeedforwardOptions | None = None,
+                 contact_points: list[np.ndarray] | None = None):
+        """``contact_points``: per foot (``robot.feet`` order) the points it touches the ground with,
+        k × 3 in the foot frame (a sole's corners); None: every foot touches at its frame's origin."""
         robot.require_floating("a stance-force feedforward")
         self.robot = robot
         self.options = options or FeedforwardOptions()
@@ -100,17 +113,37 @@ class Feedforward:
         iv = robot.idx_v
         self._iv = slice(int(iv[0]), int(iv[-1]) + 1) if len(iv) and np.all(np.diff(iv) == 1) else iv
         self._zero_v = np.zeros(robot.nv)
-        self._J = np.zeros((3 * self.n_feet, robot.nv))   # stacked linear Jacobians of the stance feet
-        self._A = np.zeros((6, 3 * self.n_feet))
+        if contact_points is None:
+            self.points: list[np.ndarray] | None = None
+            n_points = self.n_feet
+        else:
+            if len(contact_points) != self.n_feet:
+                raise ValueError(f"contact_points needs one array per foot ({self.n_feet})")
+            self.points = [np.asarray(p, dtype=float).reshape(-1, 3) for p in contact_points]
+            n_points = sum(len(p) for p in self.points)
+        self._J = np.zeros((3 * n_points, robot.nv))   # stacked linear Jacobians of the stance contacts
+        self._A = np.zeros((6, 3 * n_points))
 
     def compute(self, q: np.ndarray, dq: np.ndarray | None = None, contacts: Iterable[bool] | None = None,
                 normals: HasNormal | ArrayLike | None = None, base_wrench_extra: np.ndarray | None = None,
-                base_acceleration: np.ndarray | None = None) -> FeedforwardResult:
+                base_acceleration: np.ndarray | None = None,
+                motion: tuple[np.ndarray, np.ndarray] | None = None) -> FeedforwardResult:
         """(tau, kp, kd, forces, info) for configuration ``q`` (nq) and ``contacts`` (``robot.feet`` order).
 
-        ``dq`` (nv) is used only with ``velocity_terms``. ``normals``: None (flat ground, +z), an
+        ``dq`` (nv) is used only with ``velocity_terms``. ``motion`` = (v, a), both nv, when given:
+        the torques of a whole planned motion (a swinging leg's inertia included) instead of
+        gravity's. The contacts are asked for the base rows of rnea(q, v, a); with the forces the
+        QP finds (inside the cones and the soles), the joints accelerate as planned and the base as
+        those forces let it,
+
+            a_b = M_bb⁻¹ (J_bᵀ f − h_b − M_bj a_j),   τ = M_jb a_b + M_jj a_j + h_j − J_jᵀ f,
+
+        so τ is the dynamics' own even when the plan asks for more than the soles can give (τ from
+        rnea's joint rows would then push a centre of pressure past a sole's edge).
+        ``normals``: None (flat ground, +z), an
         n_feet × 3 array, or a terrain with ``normal(x, y)``. ``base_wrench_extra``: (F, T) world
-        axes, F at the centre of mass; ``base_acceleration``: (a, α) world. ``forces`` is
+        axes, F at the centre of mass; ``base_acceleration``: (a, α) world (with ``motion``, fold a
+        desired acceleration into its a instead: it is the cheaper way). ``forces`` is
         n_feet × 3 (world, zero for swing feet).
         """
         r, m, d = self.robot, self.model, self.data
@@ -121,7 +154,17 @@ class Feedforward:
         if len(contacts) != self.n_feet:
             raise ValueError(f"contacts has {len(contacts)} entries for {self.n_feet} feet")
         o = self.options
-        if o.velocity_terms:
+        M_h: tuple[np.ndarray, np.ndarray] | None = None
+        if motion is not None:
+            v_m, a_m = (np.asarray(x, dtype=float) for x in motion)
+            if v_m.shape != (r.nv,) or a_m.shape != (r.nv,) or not math.isfinite(v_m.dot(v_m) + a_m.dot(a_m)):
+                raise ValueError(f"motion needs (v, a): {r.nv} finite values each")
+            M = pin.crba(m, d, q)
+            M = np.triu(M) + np.triu(M, 1).T     # pinocchio fills the upper triangle
+            h = pin.nonLinearEffects(m, d, q, v_m).copy()
+            M_h = (M, h)
+            gen = M.dot(a_m) + h                  # rnea(q, v, a), from the same M and h the torques use
+        elif o.velocity_terms:
             v = np.asarray(dq, dtype=float) if dq is not None else None
             if v is None or v.shape != (r.nv,) or not math.isfinite(v.dot(v)):
                 raise ValueError(f"velocity_terms needs dq: {r.nv} finite values")
@@ -139,29 +182,73 @@ class Feedforward:
             return self._finish(tau_g, kp, kd, forces, info)
         b = gen[:6].copy()
         pin.computeJointJacobians(m, d, q)
-        J = self._J[:3 * k]
-        for j, i in enumerate(stance):
-            J[3 * j:3 * j + 3] = pin.getFrameJacobian(m, d, self.foot_ids[i], _LWA)[:3]
-        A = self._A[:, :3 * k]
+        owner = self._contact_rows(stance)
+        nc = len(owner)
+        J = self._J[:3 * nc]
+        A = self._A[:, :3 * nc]
         A[:] = J[:, :6].T
         if base_wrench_extra is not None or base_acceleration is not None:
             b += self._extra(q, base_wrench_extra, base_acceleration)
         frames = self._frames(stance, normals)
+        if self.points is not None:
+            frames = [frames[j] for j in owner]
         try:
             res = self.qp.solve(A, b, frames)
         except QPError as exc:
             info = FeedforwardInfo("qp_failed", k, False, math.nan, math.nan, True, True,
                                    message=f"stance-force QP failed, gravity-only feedforward: {exc}")
             return self._finish(tau_g, kp, kd, forces, info)
-        tau = tau_g - J[:, self._iv].T.dot(res.forces.reshape(-1))
-        forces[stance] = res.forces
+        if M_h is not None:
+            tau = self._consistent(M_h[0], M_h[1], a_m, J.T.dot(res.forces.reshape(-1)))
+        else:
+            tau = tau_g - J[:, self._iv].T.dot(res.forces.reshape(-1))
+        if self.points is None:
+            forces[stance] = res.forces
+        else:
+            np.add.at(forces, [stance[j] for j in owner], res.forces)
         e = res.residual
         fr, tr = math.sqrt(e[:3].dot(e[:3])), math.sqrt(e[3:].dot(e[3:]))
         balanced = max(fr, tr / self.length) <= o.balance_tolerance * self.weight
         info = FeedforwardInfo("ok" if balanced else "unbalanced", k, balanced, fr, tr, res.solver_called, False,
                                message="" if balanced else "no distribution inside the friction cones balances the "
-                                                           "base; the closest one is used")
+                                                           "base; the closest one is used",
+                               contact_forces=None if self.points is None else res.forces.copy())
         return self._finish(tau, kp, kd, forces, info)
+
+    def _consistent(self, M: np.ndarray, h: np.ndarray, a: np.ndarray, contact: np.ndarray) -> np.ndarray:
+        """τ for joint accelerations a_j with the contacts' generalised force ``contact`` = Jᵀf fixed
+        (the base accelerating as they let it; see :meth:`compute`); M, h at the configuration."""
+        iv = self._iv
+        a_j = a[iv]
+        a_b = np.linalg.solve(M[:6, :6], contact[:6] - h[:6] - M[:6, iv].dot(a_j))
+        tau: np.ndarray = M[iv, :6].dot(a_b) + M[iv][:, iv].dot(a_j) + h[iv] - contact[iv]
+        return tau
+
+    def _contact_rows(self, stance: list[int]) -> list[int]:
+        """Fill the stacked Jacobians of the stance contacts (``self._J``, after computeJointJacobians);
+        returns, per contact, the index into ``stance`` of its foot."""
+        m, d, J = self.model, self.data, self._J
+        if self.points is None:
+            for j, i in enumerate(stance):
+                J[3 * j:3 * j + 3] = pin.getFrameJacobian(m, d, self.foot_ids[i], _LWA)[:3]
+            return list(range(len(stance)))
+        owner: list[int] = []
+        row = 0
+        for j, i in enumerate(stance):
+            Jf = pin.getFrameJacobian(m, d, self.foot_ids[i], _LWA)
+            R = pin.updateFramePlacement(m, d, self.foot_ids[i]).rotation
+            r = self.points[i].dot(R.T)                # R r_ij, world axes (k × 3)
+            lin, ang = Jf[:3], Jf[3:]
+            k = len(r)
+            # J_lin − [r]× J_ang for every point at once: ([r]× J)_a = r_b J_c − r_c J_b over (a, b, c) cyclic
+            blk = J[row:row + 3 * k].reshape(k, 3, -1)
+            blk[:] = lin
+            blk[:, 0] -= r[:, 1, None] * ang[2] - r[:, 2, None] * ang[1]
+            blk[:, 1] -= r[:, 2, None] * ang[0] - r[:, 0, None] * ang[2]
+            blk[:, 2] -= r[:, 0, None] * ang[1] - r[:, 1, None] * ang[0]
+            row += 3 * k
+            owner.extend([j] * k)
+        return owner
 
     def _finish(self, tau: np.ndarray, kp: np.ndarray, kd: np.ndarray, forces: np.ndarray,
                 info: FeedforwardInfo) -> FeedforwardResult:
