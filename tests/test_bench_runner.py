@@ -56,6 +56,16 @@ def test_table_has_one_line_per_row_with_values_anchors_and_verdicts():
     assert lines[-1] == "targets: 1 of 2 met"
 
 
+def test_an_anchor_is_written_in_its_own_unit_when_it_has_one():
+    row = report.check_row({"section": "x", "metric": "velocity error", "value": 2.0, "unit": "%",
+                            "anchor": {"name": "achieved", "value": 0.31, "unit": "m/s"}})
+    same = report.check_row({"section": "x", "metric": "p50", "value": 2.0, "unit": "us",
+                             "anchor": {"name": "bare", "value": 1.5}})
+    lines = report.table_lines([row, same])
+    assert "achieved = 0.31 m/s" in lines[2] and "2.00 %" in lines[2]
+    assert "bare = 1.50 us" in lines[3]
+
+
 def test_fmt_value_keeps_three_significant_digits():
     assert report.fmt_value(1234.5678, "us") == "1,235 us"
     assert report.fmt_value(12.345, "ms") == "12.3 ms"

@@ -22,6 +22,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -270,8 +271,11 @@ def realtime_physics(scenario, seconds: float, progress) -> dict:
     name, robot, model, spec, push = scenario
     ep = f"tcp/127.0.0.1:{free_port()}"
     with _serve(robot, ep) as _:
+        # the trace comes back in a file: through the pipe it would fill the pipe's buffer and block the
+        # child until this loop's timeout
+        result_file = Path(tempfile.mkdtemp(prefix="wbik-biped-")) / "result.json"
         args = [sys.executable, str(Path(__file__)), "sim-child", "--robot", robot, "--connect", ep,
-                "--seconds", repr(seconds)]
+                "--seconds", repr(seconds), "--result", str(result_file)]
         if model == "menagerie":
             args += ["--menagerie", str(MENAGERIE_G1)]
         if push is not None:
@@ -295,7 +299,8 @@ def realtime_physics(scenario, seconds: float, progress) -> dict:
         finally:
             if sim.poll() is None:
                 sim.kill()
-    result = next((json.loads(line[6:]) for line in out.splitlines() if line.startswith("RESULT")), None)
+    result = json.loads(result_file.read_text()) if result_file.exists() else None
+    shutil.rmtree(result_file.parent, ignore_errors=True)
     if result is None:
         raise RuntimeError(f"the simulator reported nothing (exit {sim.returncode}): {(err or out)[-600:]}")
     total = (last.ticks_total - first.ticks_total) + (last.missed_total - first.missed_total)
@@ -305,7 +310,7 @@ def realtime_physics(scenario, seconds: float, progress) -> dict:
 
 def sim_child(argv: list[str]) -> int:
     """The simulator of :func:`realtime_physics`: ``wbik sim``'s own ``build_simulation`` and
-    ``SimNode`` (real time, 500 Hz), the truth sampled every 20 ms, printed as ``RESULT <json>``."""
+    ``SimNode`` (real time, 500 Hz), the truth sampled every 20 ms, written as JSON to ``--result``."""
     import argparse
 
     import zenoh
@@ -320,6 +325,7 @@ def sim_child(argv: list[str]) -> int:
     p.add_argument("--seconds", type=float)
     p.add_argument("--menagerie")
     p.add_argument("--push", action="append", default=[])
+    p.add_argument("--result", type=Path)
     a = p.parse_args(argv)
     ns = argparse.Namespace(robot=a.robot, terrain="flat", push=a.push, kp=None, kd=None, gyro_noise=0.0,
                             accel_noise=0.0, encoder_noise=0.0, seed=0, duration=a.seconds, truth=False,
@@ -354,7 +360,7 @@ def sim_child(argv: list[str]) -> int:
     session.close()
     rpy, pos = np.array(trace["rpy"]), np.array(trace["position"])
     fell = next((t for t, r, p in zip(trace["t"], rpy, pos) if abs(r[0]) > 0.6 or abs(r[1]) > 0.6 or p[2] < 0.3), None)
-    print("RESULT " + json.dumps({**trace, "fell": fell, "setpoints": node.stats.setpoints}), flush=True)
+    a.result.write_text(json.dumps({**trace, "fell": fell, "setpoints": node.stats.setpoints}))
     return 0
 
 
@@ -462,7 +468,7 @@ def run(args) -> list[dict]:
                                                    "(serve + sim processes): "
                                                    + ("velocity error (last 5 s)" if unit == "%" else "drift"),
                      "value": value, "unit": unit, "target": target, "passed": bool(ok),
-                     "anchor": {"name": "missed ticks (%)", "value": r["missed_share"]}})
+                     "anchor": {"name": "missed ticks", "value": r["missed_share"], "unit": "%"}})
     return rows
 
 

@@ -298,13 +298,14 @@ def step_rows(quick: bool, progress=print) -> list[dict]:
         ratio = ours / placo
         rows.append({"section": SECTION_STEP, "metric": f"{label}: wbik (daqp) / placo (p50)",
                      "value": ratio, "unit": "x",
-                     "anchor": {"name": "placo p50 (µs)", "value": placo},
+                     "anchor": {"name": "placo p50", "value": placo, "unit": "us"},
                      "target": f"<= {limit:g}", "passed": ratio <= limit})
         for backend in ("daqp", "proxqp", "osqp"):
             speedup = med[f"{label}: pink ({backend})"] / med[f"{label}: wbik ({backend})"]
             rows.append({"section": SECTION_STEP, "metric": f"{label}: pink / wbik, {backend} (p50)",
                          "value": speedup, "unit": "x",
-                         "anchor": {"name": f"pink {backend} p50 (µs)", "value": med[f"{label}: pink ({backend})"]},
+                         "anchor": {"name": f"pink {backend} p50", "value": med[f"{label}: pink ({backend})"],
+                                    "unit": "us"},
                          "target": ">= 5", "passed": speedup >= 5.0})
     forced = med["as served, backend forced: wbik (daqp)"] / med["as served: placo KinematicsSolver"]
     rows.append({"section": SECTION_STEP, "metric": "as served, backend forced: wbik (daqp) / placo (p50)",
@@ -362,7 +363,7 @@ def oneshot_rows(quick: bool, progress=print) -> list[dict]:
                      "unit": "us", "samples": lat["held"][:5000]})
         ratio = med["call"] / med["held"]
         rows.append({"section": SECTION_ONESHOT, "metric": f"{label} (p50)", "value": ratio, "unit": "x",
-                     "anchor": {"name": f"held {held_name} p50 (µs)", "value": med["held"]},
+                     "anchor": {"name": f"held {held_name} p50", "value": med["held"], "unit": "us"},
                      "target": f"<= {ONESHOT_TARGET:g}", "passed": ratio <= ONESHOT_TARGET})
     return rows
 

@@ -265,7 +265,8 @@ def walking_rows(args) -> list[dict]:
         target = f"within {tol:.0%}{extra}, no fall"
         rows.append({"section": "physics", "metric": f"{label}: velocity error (last 5 s)",
                      "value": 100 * err, "unit": "%",
-                     "anchor": {"name": "achieved", "value": r["achieved"][k]}, "target": target, "passed": bool(ok)})
+                     "anchor": {"name": "achieved", "value": r["achieved"][k], "unit": "rad/s" if k == 2 else "m/s"},
+                     "target": target, "passed": bool(ok)})
         if straight:
             rows.append({"section": "physics", "metric": f"{label}: sideways drift per 5 m travelled",
                          "value": r["drift_per_5m"], "unit": "m"})
@@ -279,7 +280,7 @@ def walking_rows(args) -> list[dict]:
                          "value": r["achieved"][2], "unit": "rad/s"})
         rows.append({"section": "physics", "metric": f"{label}: estimator velocity error rms",
                      "value": r["estimate_velocity_rms"],
-                     "unit": "m/s", "anchor": {"name": "position drift (m)", "value": r["estimate_drift"]}})
+                     "unit": "m/s", "anchor": {"name": "position drift", "value": r["estimate_drift"], "unit": "m"}})
     cpu = sum(r["cpu_s"] for r in results)
     sim_s = sum(r["sim_s"] for r in results)
     rows.append({"section": "physics",

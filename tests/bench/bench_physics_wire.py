@@ -216,7 +216,8 @@ def run(args) -> list[dict]:
             ok = abs(r["error"]) <= tol
             rows.append({"section": "physics-wire", "metric": f"{label}: velocity error (last {WALK_S - SETTLE_S:g} s)",
                          "value": 100 * r["error"], "unit": "%",
-                         "anchor": {"name": "achieved", "value": max(r["achieved"], key=abs)},
+                         "anchor": {"name": "achieved", "value": max(r["achieved"], key=abs),
+                                    "unit": "rad/s" if int(np.argmax(np.abs(r["achieved"]))) == 2 else "m/s"},
                          "target": f"within {tol:.0%}, no fall", "passed": ok})
             rows.append({"section": "physics-wire", "metric": f"{label}: attitude rms walking, trunk above its feet "
                          f"{1e3 * (r['height'] - plan_h):+.1f} mm, swing apex {1e3 * r['apex']:.0f} mm, ticks fusing "

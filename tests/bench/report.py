@@ -4,6 +4,7 @@ A benchmark module returns rows, plain dicts::
 
     {"section": "roundtrip", "metric": "p50 solve round trip", "value": 1234.5, "unit": "us",
      "anchor": {"name": "bare get p50", "value": 300.0},      # optional: measured in the same run
+                                                                #   (its "unit" if not the row's)
      "target": "<= bare + 1.5 x solve", "passed": True,         # optional
      "samples": [...],                                          # optional: raw latencies (unit) for the plot
      "samples_label": "..."}                                    # optional: their legend entry (default: metric)
@@ -49,7 +50,8 @@ def check_row(row: dict, source: str = "?") -> dict:
     if anchor is not None:
         if not (isinstance(anchor, dict) and "name" in anchor and "value" in anchor):
             raise RowError(f"{source}: anchor of {row['metric']!r} must be a dict with name and value")
-        out["anchor"] = {"name": str(anchor["name"]), "value": float(anchor["value"])}
+        out["anchor"] = {"name": str(anchor["name"]), "value": float(anchor["value"]),
+                         "unit": str(anchor.get("unit", row["unit"]))}
     if "passed" in row and row["passed"] is not None:
         out["passed"] = bool(row["passed"])
     return out
@@ -131,7 +133,7 @@ def table_lines(rows: Iterable[dict], machine: dict | None = None) -> list[str]:
     body = []
     for r in rows:
         anchor = r.get("anchor")
-        a = f"{anchor['name']} = {fmt_value(anchor['value'], r['unit'])}" if anchor else ""
+        a = f"{anchor['name']} = {fmt_value(anchor['value'], anchor.get('unit', r['unit']))}" if anchor else ""
         body.append((str(r["section"]), str(r["metric"]), fmt_value(r["value"], str(r["unit"])),
                      a, str(r.get("target") or ""), _verdict(r)))
     widths = [max([len(header[i])] + [len(b[i]) for b in body]) for i in range(len(header))]
