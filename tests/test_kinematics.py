@@ -1,4 +1,4 @@
-"""Kinematics: analytic Jacobians against central finite differences on the Lie group; seed 000's 2-link arm.
+"""Kinematics: analytic Jacobians against central finite differences on the Lie group; the 2-link planar arm in closed form.
 
 Tolerance: with the FD step h = 1e-6 the central difference is exact to O(h²) ≈ 1e-12 (truncation)
 plus O(ε/h) ≈ 1e-10 (round-off) times the size of the second derivatives, so analytic and FD
@@ -96,7 +96,7 @@ def test_fk_of_any_frame():
                                                                  q, "FL_foot") == pytest.approx([0, 0, 0.1], abs=1e-12)
 
 
-# --- seed 000: the 2-link planar arm -------------------------------------------------------------
+# --- the 2-link planar arm, in closed form -------------------------------------------------------------
 
 
 def textbook_jacobian(l1, l2, q1, q2):

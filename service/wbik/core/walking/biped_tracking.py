@@ -1,6 +1,6 @@
 """A biped's whole-body tracking step: soles, centre of mass, trunk, posture, on the core's IKSolver.
 
-Per control tick one warm-started QP step (seed 001 eq. 25, as :mod:`.tracking` does for point
+Per control tick one warm-started QP step (the closed-loop IK law, as :mod:`.tracking` does for point
 feet): every task asks for Δx* = [x_d(t+dt) − x_d(t)] + K·dt·[x_d(t) − x(q)], so it is given the
 target x_d(t), the feedforward x_d(t+dt) − x_d(t) and the gain K·dt (capped at 1). The tasks:
 

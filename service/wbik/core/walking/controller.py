@@ -12,7 +12,7 @@ One :meth:`WalkingController.tick` does, in order:
    point predicted at touch-down, and a swing trajectory (:mod:`.swing`) to it;
 5. foot targets: stance feet stay where they landed, swing feet follow their trajectory, directly
    commanded feet move toward their target at a bounded speed;
-6. one closed-loop IK step (:mod:`.tracking`, seed 001 eq. 25) from the last solution, through the
+6. one closed-loop IK step (:mod:`.tracking`, the closed-loop IK law) from the last solution, through the
    core's :class:`~wbik.core.solver.IKSolver`; a step whose QP fails keeps the last configuration
    and says so in ``WalkingState.step``.
 

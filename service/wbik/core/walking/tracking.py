@@ -1,6 +1,7 @@
 """Closed-loop whole-body tracking: one warm-started IK step per control tick, through the core's solver.
 
-Seed 001, eq. 25, q̇ = J⁻¹(ẋ_d + K·e), discretised over the tick dt: every task (each foot's
+The closed-loop IK law q̇ = J⁺(ẋ_d + K·e) (Siciliano et al., *Robotics: Modelling, Planning and
+Control*, §3.7), discretised over the tick dt: every task (each foot's
 position, the base's pose) asks for the change
 
     Δx*ᵢ = [x_d(t+dt) − x_d(t)] + K·dt·[x_d(t) − x(q)]          (feedforward + proportional)
