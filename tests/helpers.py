@@ -146,12 +146,16 @@ WBIK = str(Path(sys.executable).with_name("wbik"))
 USER_ENV = {**os.environ, "PATH": os.pathsep.join([str(Path(sys.executable).parent), os.environ.get("PATH", "")])}
 
 
-def readme_block_after(marker: str) -> str:
-    """The first fenced block of the README after the first occurrence of ``marker``."""
-    text = README.read_text()
+DOCS = ROOT / "docs"
+REFERENCE = DOCS / "reference.md"
+
+
+def readme_block_after(marker: str, doc: Path = README) -> str:
+    """The first fenced block of the README (or of ``doc``) after the first occurrence of ``marker``."""
+    text = doc.read_text()
     start = text.index(marker)
     m = re.compile(r"^```[\w-]*\n(.*?)^```", re.S | re.M).search(text, start)
-    assert m is not None, f"README has no fenced block after {marker!r}"
+    assert m is not None, f"{doc.name} has no fenced block after {marker!r}"
     return m.group(1)
 
 

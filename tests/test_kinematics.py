@@ -1,4 +1,5 @@
-"""Kinematics: analytic Jacobians against central finite differences on the Lie group; the 2-link planar arm in closed form.
+"""Kinematics: analytic Jacobians against central finite differences on the Lie group; the 2-link planar
+arm in closed form.
 
 Tolerance: with the FD step h = 1e-6 the central difference is exact to O(h²) ≈ 1e-12 (truncation)
 plus O(ε/h) ≈ 1e-10 (round-off) times the size of the second derivatives, so analytic and FD

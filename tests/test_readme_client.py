@@ -1,4 +1,4 @@
-"""The README's plain client (eclipse-zenoh + protobuf only, code generated fresh from schemas/) gets a
+"""The reference's plain client (eclipse-zenoh + protobuf only, code generated fresh from schemas/) gets a
 correct reply."""
 
 from __future__ import annotations
@@ -15,11 +15,11 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def readme_block(marker: str) -> str:
-    text = (ROOT / "README.md").read_text()
+    text = (ROOT / "docs" / "reference.md").read_text()
     for block in re.findall(r"```python\n(.*?)```", text, flags=re.S):
         if block.startswith(marker):
             return block
-    raise AssertionError(f"README has no python block starting with {marker!r}")
+    raise AssertionError(f"docs/reference.md has no python block starting with {marker!r}")
 
 
 def test_plain_client_from_readme(router, service, tmp_path):

@@ -8,7 +8,7 @@ import numpy as np
 from helpers import readme_block_after
 from wbik.core.kinematics import frame_position
 
-MARKER = "### In process: the IK core as a library"
+MARKER = "is a library of its own, used as one uses mink or pink:"
 
 
 def test_the_readme_library_example_runs_and_solves(capsys):

@@ -1,4 +1,5 @@
-"""Every Python block of the README runs on its own, as a user pastes it into a fresh interpreter.
+"""Every Python block of the README and of docs/reference.md runs on its own, as a user pastes it into a fresh
+interpreter.
 
 Each block runs in a new process with nothing imported beforehand: a block that needs the one
 before it fails here. A block that talks to a service gets a live one on a free port (the only
@@ -15,9 +16,10 @@ import sys
 import pytest
 
 from conftest import free_port
-from helpers import README, USER_ENV
+from helpers import README, REFERENCE, USER_ENV
 
-BLOCKS = re.findall(r"^```python\n(.*?)^```", README.read_text(), re.S | re.M)
+# the README's blocks, then the reference's (docs/reference.md): every one runs as a user pastes it
+BLOCKS = [b for doc in (README, REFERENCE) for b in re.findall(r"^```python\n(.*?)^```", doc.read_text(), re.S | re.M)]
 OWN_TEST = "plain_client.py"  # tests/test_readme_client.py runs it against a live service
 
 

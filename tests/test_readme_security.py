@@ -1,9 +1,9 @@
-"""The README's security example, step by step, through a real secured router.
+"""The security guide's example (docs/security.md), step by step, through a real secured router.
 
-Every file and command comes from the README (section "TLS, users and access control"): the users
+Every file and command comes from docs/security.md: the users
 file, the access policy, the openssl recipe for the certificates, `wbik serve` as a TLS router with
 users and an access policy, and `wbik walk` as the commander alice, once with flags and once with
-the README's alice.json5. The only change is the port (a free one instead of 7447). alice's walks
+the guide's alice.json5. The only change is the port (a free one instead of 7447). alice's walks
 move the robot; bob, an observer, is refused: his walk ends with "the robot never moved" (exit 1)
 and his solve gets no answer (exit 3); the audit file says why.
 """
@@ -20,8 +20,10 @@ import subprocess
 import pytest
 
 from conftest import free_port
-from helpers import USER_ENV, WBIK, readme_block_after, shell_lines
+from helpers import DOCS, USER_ENV, WBIK, readme_block_after, shell_lines
 from wbik.server.mcaplog.reading import decoder_for, read_log
+
+SECURITY = DOCS / "security.md"
 
 pytestmark = [pytest.mark.skipif(shutil.which("openssl") is None,
                                  reason="needs the openssl CLI to make the certificates"), pytest.mark.slow]
@@ -42,13 +44,14 @@ def _run(line: str, cwd, timeout: float = 90.0) -> subprocess.CompletedProcess:
 
 def test_readme_security_example_commander_walks_observer_is_refused(tmp_path):
     port = free_port()
-    (tmp_path / "users.txt").write_text(readme_block_after("one `user:password` per line"))
+    (tmp_path / "users.txt").write_text(readme_block_after("one `user:password` per line", SECURITY))
     os.chmod(tmp_path / "users.txt", 0o600)
-    (tmp_path / "access.json").write_text(readme_block_after("and `access.json`:"))
-    pki = readme_block_after("openssl makes them:")
+    (tmp_path / "access.json").write_text(readme_block_after("and `access.json`:", SECURITY))
+    pki = readme_block_after("openssl makes them:", SECURITY)
     subprocess.run(["bash", "-e", "-c", pki], cwd=tmp_path, check=True, capture_output=True, timeout=60)
-    (tmp_path / "alice.json5").write_text(_port(readme_block_after("`alice.json5`:"), port))
-    steps = [_port(line, port) for line in shell_lines(readme_block_after("Then serve, and walk the robot as alice:"))]
+    (tmp_path / "alice.json5").write_text(_port(readme_block_after("`alice.json5`:", SECURITY), port))
+    walk = readme_block_after("Then serve, and walk the robot as alice:", SECURITY)
+    steps = [_port(line, port) for line in shell_lines(walk)]
     serve_line, *rest = steps
     assert serve_line.startswith("wbik serve") and serve_line.endswith("&"), serve_line
     argv = [WBIK, *shlex.split(serve_line.rstrip("&"))[1:], "--log", str(tmp_path / "run.mcap")]

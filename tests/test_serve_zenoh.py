@@ -10,7 +10,7 @@ import signal
 import subprocess
 
 from conftest import free_port
-from helpers import USER_ENV, WBIK, readme_block_after
+from helpers import REFERENCE, USER_ENV, WBIK, readme_block_after
 from test_view import children, listening
 
 
@@ -72,7 +72,8 @@ def test_joining_a_router_that_is_not_there_yet_says_so():
 
 def test_serve_config_file_from_the_readme_and_a_flag_over_it(tmp_path):
     port = free_port()
-    toml = readme_block_after("flags on the command line override it:").replace("127.0.0.1:7447", f"127.0.0.1:{port}")
+    toml = readme_block_after("flags on the command line override it:", REFERENCE)
+    toml = toml.replace("127.0.0.1:7447", f"127.0.0.1:{port}")
     (tmp_path / "serve.toml").write_text(toml)
     (command,) = [
         ln.strip() for ln in readme_block_after_indented("    wbik serve --config").splitlines() if ln.strip()
@@ -102,13 +103,11 @@ def test_serve_config_file_from_the_readme_and_a_flag_over_it(tmp_path):
 
 
 def readme_block_after_indented(prefix: str) -> str:
-    """An indented (four-space) command line of the README starting with ``prefix``."""
-    from helpers import README
-
-    for line in README.read_text().splitlines():
+    """An indented (four-space) command line of the reference starting with ``prefix``."""
+    for line in REFERENCE.read_text().splitlines():
         if line.startswith(prefix):
             return line
-    raise AssertionError(f"README has no line starting with {prefix!r}")
+    raise AssertionError(f"docs/reference.md has no line starting with {prefix!r}")
 
 
 def test_a_fixed_base_arm_is_served_without_a_stream_and_says_so():

@@ -281,9 +281,9 @@ def test_the_readme_python_example_runs():
     from pathlib import Path
 
     root = Path(__file__).resolve().parents[1]
-    blocks = [b for b in re.findall(r"```python\n(.*?)```",
-                                    (root / "README.md").read_text(), flags=re.S) if b.startswith("# the simulator in "
-                                                                                                  "Python")]
+    reference = (root / "docs" / "reference.md").read_text()
+    blocks = [b for b in re.findall(r"```python\n(.*?)```", reference, flags=re.S)
+              if b.startswith("# the simulator in Python")]
     assert len(blocks) == 1
     out = subprocess.run([sys.executable, "-c", blocks[0]], capture_output=True, text=True, timeout=120,
                          env={"PYTHONPATH": f"{root / 'service'}:{root / 'clients'}", "PATH": ""})

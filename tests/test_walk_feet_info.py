@@ -42,7 +42,7 @@ def decoded(log, topic: str, schema: str) -> list:
 def test_walk_without_a_terminal_prints_a_summary_and_moves_the_robot(served):
     ep, _ = served
     line = next(
-        ln for ln in readme_block_after("## Walking: base commands in").splitlines() if ln.startswith("wbik walk --vx"))
+        ln for ln in readme_block_after("**2. Walk.**").splitlines() if ln.startswith("wbik walk --vx"))
     argv = shlex.split(line, comments=True)[1:]
     argv[argv.index("--duration") + 1] = "2"  # the README's walk, shorter
     out = wbik(*argv, "--connect", ep)
@@ -139,7 +139,7 @@ def test_info_lists_the_model_and_the_service_answers_the_same(served):
 def test_feet_from_the_readme_lifts_the_foot_and_puts_it_back(served):
     """After the README's walk the robot stands elsewhere: the README's relative target is still reached."""
     ep, log = served
-    block = readme_block_after("## Walking: base commands in").splitlines()
+    block = readme_block_after("**2. Walk.**").splitlines()
     walk = shlex.split(next(ln for ln in block if ln.startswith("wbik walk --vx")), comments=True)[1:]
     walk[walk.index("--duration") + 1] = "2"
     assert wbik(*walk, "--connect", ep).returncode == 0

@@ -24,14 +24,14 @@ from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib import image as mpimg  # noqa: E402
+import mujoco
+import numpy as np
+from matplotlib import image as mpimg
 
-from wbik.core import load_robot  # noqa: E402
-from wbik.core.walking import BaseCommand, WalkingController  # noqa: E402
-from wbik.sim import Simulation  # noqa: E402
-from wbik.sim.lockstep import Lockstep  # noqa: E402
+from wbik.core import load_robot
+from wbik.core.walking import BaseCommand, WalkingController
+from wbik.sim import Simulation
+from wbik.sim.lockstep import Lockstep
 
 WBIK = str(Path(sys.executable).with_name("wbik"))
 
