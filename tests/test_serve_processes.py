@@ -315,13 +315,13 @@ def test_a_restarted_stream_worker_anchors_its_plan_on_the_robot_where_it_stands
     sim = Simulation.for_robot("go1")
     try:
         states = Collector(session, "wbik/go1/state", stream_pb2.RobotState)
-        with SimNode(sim, session, "go1", rate=500.0), CommandSender(session, period=0.05) as cmd:
+        with SimNode(sim, session, "go1", rate=500.0) as node, CommandSender(session, period=0.05) as cmd:
             assert states.wait(lambda m: m.mode == stream_pb2.LOOP_MODE_CLOSED, 30.0)
             cmd.set(vx=0.3, gait="trot")
             time.sleep(3.5)
             cmd.set(vx=0.0, gait="trot")
             time.sleep(1.5)
-            x_before = sim.truth().base_position[0]
+            x_before = node.truth().base_position[0]
             assert x_before > 0.5
             first = serve.worker("stream")
             os.kill(first.pid, signal.SIGKILL)
@@ -329,12 +329,12 @@ def test_a_restarted_stream_worker_anchors_its_plan_on_the_robot_where_it_stands
             assert wait_until(lambda: states.count() > n and states.latest().tick < 500, RESTART), "no restart"
             assert states.wait(lambda m: m.mode == stream_pb2.LOOP_MODE_CLOSED, 30.0), "the new loop never closed"
             time.sleep(1.0)
-            truth = sim.truth()
+            truth = node.truth()
             assert abs(truth.base_position[0] - x_before) < 0.05, "pulled toward the new plan's origin"
             assert truth.base_position[2] > 0.2 and np.abs(truth.rpy[:2]).max() < 0.1
             cmd.set(vx=0.3, gait="trot")
             time.sleep(2.5)
-            assert sim.truth().base_position[0] - x_before > 0.3, "did not walk on"
+            assert node.truth().base_position[0] - x_before > 0.3, "did not walk on"
     finally:
         session.close()
         serve.stop()

@@ -48,7 +48,7 @@ def test_closed_loop_over_zenoh(tmp_path):
             s = states.wait(lambda m: m.mode == stream_pb2.LOOP_MODE_CLOSED, 20.0)
             assert s is not None, f"never closed the loop: {states.latest().measurement}"
             assert s.measurement.received > 0 and s.HasField("base_estimate")
-            x0 = sim.truth().base_position[0]
+            x0 = node.truth().base_position[0]
             pub = client.declare_publisher(keyexprs.cmd_base("go1"))
             bad = client.declare_publisher(keyexprs.measured("go1"))
             assert wait_until(lambda: bad.matching_status.matching, 10.0, 0.01)  # else the put may go nowhere
@@ -58,7 +58,7 @@ def test_closed_loop_over_zenoh(tmp_path):
                 seq += 1
                 pub.put(stream_pb2.BaseCommand(sequence=seq, vx=0.3, gait="trot").SerializeToString())
                 time.sleep(0.05)
-            moved = sim.truth().base_position[0] - x0
+            moved = node.truth().base_position[0] - x0
             walk = [m for m in states.snapshot() if m.tick > s.tick]
             assert node.stats.setpoints > 500
         assert moved > 0.1, f"the simulated robot moved {moved:.2f} m in 4 s at 0.3 m/s"

@@ -145,6 +145,7 @@ class SimNode:
         self._stop = threading.Event()
         self._queue: queue.SimpleQueue[bytes] = queue.SimpleQueue()
         self._lock = threading.Lock()
+        self._physics = threading.Lock()  # held while the loop steps: truth() reads between steps
         self._sequence = 0
         self._last_tick: int | None = None
         self._last_measurement: bytes | None = None
@@ -276,7 +277,8 @@ class SimNode:
             cmd, tick, dt = decoded
             self.sim.command(cmd)
             self.stats.setpoints += 1
-            self.sim.step(self._tick_dt(tick, dt))
+            with self._physics:
+                self.sim.step(self._tick_dt(tick, dt))
             self._publish()
             self._show()
 
@@ -303,7 +305,8 @@ class SimNode:
             behind = int((time.monotonic() - t0) / period) - k
             steps = max(1, behind)
             self.stats.overruns += steps - 1
-            self.sim.step(steps * period)
+            with self._physics:
+                self.sim.step(steps * period)
             k += steps
             self._publish()
             self._show()
@@ -311,6 +314,12 @@ class SimNode:
             now = time.monotonic()
             if now < due:
                 time.sleep(due - now)
+
+    def truth(self):
+        """The simulated robot's truth (:meth:`Simulation.truth`) read between two physics steps: from
+        another thread than the node's, ``sim.truth()`` would read MuJoCo's data while a step writes it."""
+        with self._physics:
+            return self.sim.truth()
 
     def _show(self) -> None:
         if self.viewer is not None:
