@@ -363,9 +363,8 @@ class WalkingController:
         if ev.lift_off or (swinging and o.retarget_until > 0):
             v = b.velocity_world() if est is None else est.linear_velocity
             c, s = math.cos(b.yaw), math.sin(b.yaw)
-            cmd_c = self.base.clamp(cmd)
-            landing = _Landing(self, (float(v[0]), float(v[1])),
-                               (c * cmd_c.vx - s * cmd_c.vy, s * cmd_c.vx + c * cmd_c.vy), b.wz, g.stance_duration,
+            landing = _Landing(self, (float(v[0]), float(v[1])),  # cmd is inside the limits already
+                               (c * cmd.vx - s * cmd.vy, s * cmd.vx + c * cmd.vy), b.wz, g.stance_duration,
                                b.height)
             for i in ev.lift_off:
                 leg = self.scheduler.legs[i]
