@@ -103,6 +103,24 @@ def test_walk_in_closed_loop_reports_where_the_estimate_went_not_the_plan(router
     assert 0.2 * 1.4 < float(moved[0][1]) < 0.2 * 1.9, out.stdout  # 1.5 s and the stop's 0.16 s at 0.2 m/s
 
 
+@pytest.mark.parametrize("rate", [0.0, 0.5])
+def test_walk_reports_the_net_turn_not_the_trunks_rocking(router, fake, rate):
+    """A trot rocks the trunk in yaw (here ±0.05 rad at 4 Hz): summed as |Δψ| that read "turned it 36°" for a
+    straight walk. The summary's turn is the net heading change: ~0° straight, the yaw rate × time turning."""
+    def make(t, _):
+        st = closed_state(t, 0.3, 0.3)
+        pose(st.base_estimate, 0.3 * t, rate * t + 0.05 * math.sin(2 * math.pi * 4.0 * t))
+        return st
+
+    fake(make)
+    out = wbik("walk", "--connect", router, "--vx", "0.3", "--duration", "1.5")
+    assert out.returncode == 0, out.stderr
+    moved = MOVED.findall(out.stdout)
+    assert len(moved) == 1 and moved[0][0] == "robot", out.stdout
+    seen = float(moved[0][1]) / 0.3  # s of the fake's states the walk summed (its base moves 0.3 m/s)
+    assert abs(float(moved[0][2]) - math.degrees(rate * seen)) <= 6.0, out.stdout  # ± the rocking's 2.9°, rounding
+
+
 def test_walk_in_open_loop_reports_the_plan_and_says_so(router, fake):
     def make(t, _):
         st = stream_pb2.RobotState(mode=stream_pb2.LOOP_MODE_OPEN, gait="trot")

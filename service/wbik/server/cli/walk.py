@@ -59,7 +59,8 @@ class CommandPublisher:
         self.setpoints = 0
         self.sent = 0
         self.path = {"closed": 0.0, "open": 0.0}    # metres the base travelled (x, y): estimate, plan
-        self.turns = {"closed": 0.0, "open": 0.0}   # radians it turned about z
+        # radians it turned about z, net (signed, unwrapped: a trot's yaw rocking cancels; two full circles are 4π)
+        self.turns = {"closed": 0.0, "open": 0.0}
         self.fell: stream_pb2.RobotState | None = None  # the first state that says the robot fell
         self._subs = [self.session.declare_subscriber(protocol.state(ns), self._on_state),
                       self.session.declare_subscriber(protocol.joints(ns), self._on_joints)]
@@ -75,7 +76,7 @@ class CommandPublisher:
                     a, b = _base(prev, loop), _base(m, loop)
                     self.path[loop] += math.hypot(b.position.x - a.position.x, b.position.y - a.position.y)
                     turn = _yaw(b.orientation) - _yaw(a.orientation)
-                    self.turns[loop] += abs(math.remainder(turn, math.tau))
+                    self.turns[loop] += math.remainder(turn, math.tau)
             else:
                 self.first_state = m
             if m.mode == stream_pb2.LOOP_MODE_FALLEN and self.fell is None:
@@ -164,7 +165,7 @@ class WalkSummary:
     states: int              # RobotStates received
     setpoints: int           # JointSetpoints received
     measured_distance: float  # metres the estimated base travelled in closed loop
-    measured_turned: float   # radians it turned about z
+    measured_turned: float   # radians it turned about z (net, counter-clockwise positive)
     planned_distance: float  # metres the planned base travelled in open loop (no measurements)
     planned_turned: float
     missed_ticks: int        # control ticks the loop missed during the walk (not since the service started)
@@ -181,8 +182,8 @@ class WalkSummary:
         return self.measured_turned + self.planned_turned
 
     def format(self) -> str:
-        closed = self.measured_distance > 0 or self.measured_turned > 0
-        opened = self.planned_distance > 0 or self.planned_turned > 0 or not closed
+        closed = self.measured_distance > 0 or self.measured_turned != 0
+        opened = self.planned_distance > 0 or self.planned_turned != 0 or not closed
         moved = []
         if closed:
             moved.append(f"the robot moved the base {self.measured_distance:.2f} m and turned it "
