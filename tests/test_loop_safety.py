@@ -130,7 +130,7 @@ def test_the_swings_reach_their_apex_on_damped_legs():
     log = Lockstep(ctl, sim).run(5.0, BaseCommand(vx=0.5, gait="trot"))
     apex = log.trace().swing_apexes(start=3.0)
     assert len(apex) > 10
-    assert abs(np.median(apex) - ctl.options.apex_height) < 0.010, np.median(apex)
+    assert abs(np.median(apex) - ctl.apex_height) < 0.010, np.median(apex)
 
 
 def test_commands_beyond_the_gait_are_scaled_into_its_envelope():

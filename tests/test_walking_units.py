@@ -433,3 +433,22 @@ def test_a_retargeted_swing_keeps_its_start_and_lands_on_the_new_point():
     np.testing.assert_allclose(mid[:2], before[1][:2] + np.array([0.04, 0.03]) * sig, atol=1e-15)
     assert sw.apex_z == pytest.approx(0.05 + 0.08)
     assert sw.evaluate(0.125)[0][2] == pytest.approx(0.13)
+
+
+def test_the_swing_apex_is_the_option_else_the_robots_own_else_the_default():
+    from wbik.core.walking import WalkingOptions
+    from wbik.core.walking.controller import DEFAULT_APEX_HEIGHT
+
+    go1, solo = load_robot("go1"), load_robot("solo12")
+    assert go1.swing_apex is None and solo.swing_apex == 0.05 and load_robot("anymal_c").swing_apex == 0.06
+    assert WalkingController(go1).apex_height == DEFAULT_APEX_HEIGHT == 0.08
+    ctl = WalkingController(solo)
+    assert ctl.apex_height == 0.05
+    ctl.options.apex_height = 0.07  # the option wins, changed in place: the next lift-off uses it
+    assert ctl.apex_height == 0.07
+    zmax, z0 = 0.0, ctl.feet_targets[:, 2].min()
+    for _ in range(600):
+        s = ctl.tick(0.002, BaseCommand(vx=0.2))
+        zmax = max(zmax, s.feet_targets[:, 2].max())
+    assert abs((zmax - z0) - 0.07) < 0.005, zmax - z0
+    assert WalkingController(solo, options=WalkingOptions(apex_height=0.09)).apex_height == 0.09

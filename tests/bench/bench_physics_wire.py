@@ -188,9 +188,10 @@ def _plan_height() -> float:
 
 
 def run(args) -> list[dict]:
-    from wbik.core.walking import WalkingOptions
+    from wbik.core import load_robot
+    from wbik.core.walking import WalkingController
 
-    plan_h, apex = _plan_height(), WalkingOptions().apex_height
+    plan_h, apex = _plan_height(), WalkingController(load_robot("go1")).apex_height  # the swing clearance in force
     jobs = [(m, lk, name, gait, cmd, None) for name, gait, cmd in SCENARIOS for m in MODELS for lk in LINKS]
     jobs += [(m, "degraded", "trot vx 0.3, 50 N push", "trot", (0.3, 0.0, 0.0), PUSH) for m in MODELS]
     if args.quick:

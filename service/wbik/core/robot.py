@@ -40,6 +40,8 @@ class RobotSpec:
     # Joint positions of the standing pose as (joint-name glob pattern, value); first match wins.
     # A bare suffix (no wildcard) matches names ending with it.
     stance: Stance = ()
+    # The walking swing's clearance (m) measured to suit this robot in physics; None: the walking default
+    swing_apex: float | None = None
 
 
 # Named robots. Stances are bent-knee standing poses, chosen by hand inside each URDF's limits
@@ -68,12 +70,14 @@ SPECS: dict[str, RobotSpec] = {
         "solo_description/robots/solo12.urdf",
         ("FL_FOOT", "FR_FOOT", "HL_FOOT", "HR_FOOT"),
         (("*_HAA", 0.0), ("F?_HFE", 0.8), ("F?_KFE", -1.6), ("H?_HFE", -0.8), ("H?_KFE", 1.6)),
+        swing_apex=0.05,  # 8 cm: the trot at 0.8 m/s spins 1.3 rad in yaw, 23 % slow (bench_quadrupeds.py)
     ),
     "anymal_c": RobotSpec(
         "anymal_c",
         "anymal_c_simple_description/urdf/anymal.urdf",
         ("LF_FOOT", "RF_FOOT", "LH_FOOT", "RH_FOOT"),
         (("*_HAA", 0.0), ("?F_HFE", 0.4), ("?F_KFE", -0.8), ("?H_HFE", -0.4), ("?H_KFE", 0.8)),
+        swing_apex=0.06,  # 8 cm: the walk gait's 0.2 s swings of its heavy legs throw it over at 5.5 s (the same)
     ),
     "talos": RobotSpec(
         "talos",
@@ -150,6 +154,8 @@ class Robot:
     # foot frame; 0 for flat soles and point feet): the foot frame is the sphere's centre, so a foot
     # on the ground has its frame this high above it.
     foot_radius: float = 0.0
+    # The walking swing's clearance (m) suited to this robot (its RobotSpec); None: the walking default
+    swing_apex: float | None = None
     joint_names: list[str] = field(init=False)
     idx_q: np.ndarray = field(init=False)  # configuration index of each actuated joint
     idx_v: np.ndarray = field(init=False)  # tangent index of each actuated joint
@@ -332,13 +338,14 @@ def foot_sphere_radius(urdf_text: str, feet: tuple[str, ...]) -> float:
     return max(radii, default=0.0)
 
 
-def _build(name: str, urdf_path: Path, feet: tuple[str, ...], stance: Stance) -> Robot:
+def _build(name: str, urdf_path: Path, feet: tuple[str, ...], stance: Stance,
+           swing_apex: float | None = None) -> Robot:
     model = pin.buildModelFromUrdf(str(urdf_path), pin.JointModelFreeFlyer())
     base_frame = model.frames[2].name if model.nframes > 2 else "root_joint"  # body frame of the root link
     q_stand = _standing_q(model, stance, feet, True)
     radius = foot_sphere_radius(Path(urdf_path).read_text(), feet)
     return Robot(name=name, model=model, urdf_path=urdf_path, feet=feet,
-                 base_frame=base_frame, q_stand=q_stand, foot_radius=radius)
+                 base_frame=base_frame, q_stand=q_stand, foot_radius=radius, swing_apex=swing_apex)
 
 
 def _guess_feet(model: pin.Model) -> tuple[str, ...]:
@@ -404,7 +411,7 @@ def planar3(l1: float = 1.0, l2: float = 1.0, l3: float = 1.0) -> Robot:
 def _load_cached(name_or_path: str, feet: tuple[str, ...] | None) -> Robot:
     if name_or_path in SPECS:
         spec = SPECS[name_or_path]
-        return _build(spec.name, _robots_dir() / spec.urdf, feet or spec.feet, spec.stance)
+        return _build(spec.name, _robots_dir() / spec.urdf, feet or spec.feet, spec.stance, spec.swing_apex)
     if name_or_path in PLANAR_DEFAULTS:
         if feet and tuple(feet) != ("tip",):
             raise KeyError(f"robot {name_or_path!r} has one end effector, 'tip'")

@@ -97,8 +97,9 @@ class StreamOptions:
     cmd_timeout: float = 0.5    # seconds without a command before decelerating and standing
     gait: str = "trot"          # walking gait used when a command moves the base
     terrain: str = "flat"       # see wbik.core.walking.terrain_from_spec
-    # swing clearance (m) above the higher end of a step / the ground on the way
-    apex_height: float = WalkingOptions.apex_height
+    # swing clearance (m) above the higher end of a step / the ground on the way; None: the robot's own
+    # (solo12 0.05, anymal_c 0.06), else 0.08 (WalkingOptions.apex_height)
+    apex_height: float | None = WalkingOptions.apex_height
     stride_duration: float | None = None  # seconds per stride; None: the gait's own (trot 0.5, walk 0.8, ...)
     idle_rate: float = 5.0      # ticks per second while idle (no subscriber, no command, at rest); 0: never idle
     # s from a measurement's instant: an older newest one is stale (the loop stands, open, until a fresh one)
@@ -117,7 +118,7 @@ class StreamOptions:
         if not (math.isfinite(self.cmd_timeout) and self.cmd_timeout > 0):
             raise ValueError(f"command timeout must be positive, got {self.cmd_timeout!r}")
         gait_named(self.gait, self.stride_duration)
-        if not (math.isfinite(self.apex_height) and 0.0 <= self.apex_height <= 0.3):
+        if self.apex_height is not None and not (math.isfinite(self.apex_height) and 0.0 <= self.apex_height <= 0.3):
             raise ValueError(f"apex height must be in [0, 0.3] m, got {self.apex_height!r}")
         if not (math.isfinite(self.idle_rate) and (self.idle_rate == 0 or 0.1 <= self.idle_rate <= self.rate)):
             raise ValueError(f"idle rate must be 0 (never idle) or in [0.1, rate] Hz, got {self.idle_rate!r}")

@@ -56,11 +56,17 @@ class FallOptions:
     persist: float = 0.05          # s
 
 
+#: the swing clearance of a robot that names none (m): what the Go1 needs trotting sideways on soft feet
+DEFAULT_APEX_HEIGHT = 0.08
+
+
 @dataclass
 class WalkingOptions:
     gait: str = "trot"                 # the walking gait used when a command moves the base
     stride_duration: float | None = None  # None: the gait's own
-    apex_height: float = 0.08          # swing clearance above the higher end / the ground on the way (m)
+    # swing clearance above the higher end / the ground on the way (m); None: the robot's own
+    # (Robot.swing_apex, measured for it in physics), else DEFAULT_APEX_HEIGHT
+    apex_height: float | None = None
     auto_stand: bool = True            # switch to standing after a stride at zero command
     terrain_tau: float = 0.15          # low-pass time constant of the terrain estimate (s)
     follow_terrain_attitude: bool = True
@@ -370,7 +376,7 @@ class WalkingController:
                 leg = self.scheduler.legs[i]
                 end = landing.at(i, leg.swing_duration)
                 start = self.stance_points[i].copy() if est is None else est.feet_kinematic[i].copy()
-                self.swings[i] = SwingTrajectory(start, end, leg.swing_duration, o.apex_height + self._apex_boost[i],
+                self.swings[i] = SwingTrajectory(start, end, leg.swing_duration, self.apex_height + self._apex_boost[i],
                                                  self.ground.max_height_along(start, end))
                 self._swing_peak[i] = self._swing_plan_peak[i] = -math.inf
             # a swing in flight aims again with the velocity of now, until late in the swing (then it lands)
@@ -543,6 +549,15 @@ class WalkingController:
             return
         missed = (planned - self._apex_boost[i]) - peak  # the apex asked for minus the one reached (base frame)
         self._apex_boost[i] = min(max(self._apex_boost[i] + o.apex_learning * missed, 0.0), o.max_apex_boost)
+
+    @property
+    def apex_height(self) -> float:
+        """The swing clearance in force (m): ``options.apex_height``, or the robot's own when that is None,
+        or :data:`DEFAULT_APEX_HEIGHT`. Read at each lift-off, so a change of the option applies to the next swing."""
+        h = self.options.apex_height
+        if h is None:
+            h = self.robot.swing_apex if self.robot.swing_apex is not None else DEFAULT_APEX_HEIGHT
+        return h
 
     def state(self) -> WalkingState:
         """The controller's state now, without a tick (the setpoints of the last one)."""
