@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from ..robot import Robot
 from .biped_controller import BipedController, BipedOptions, biped_options
-from .controller import WalkingController, WalkingOptions
+from .controller import DEFAULT_APEX_HEIGHT, WalkingController, WalkingOptions
 from .soles import robot_soles
 from .terrain import Terrain
 
@@ -46,8 +46,9 @@ def walking_envelope(robot: Robot) -> str:
                 f"({t.single_support:.2f} s single, {t.double_support:.2f} s double support)")
     if len(robot.feet) == 4:
         lim = WalkingOptions().limits
+        apex = robot.swing_apex if robot.swing_apex is not None else DEFAULT_APEX_HEIGHT
         return (f"four-legged gaits (trot, walk, pace, bound): |vx| <= {lim.max_vx:g} m/s, |vy| <= {lim.max_vy:g} m/s, "
-                f"|wz| <= {lim.max_wz:g} rad/s")
+                f"|wz| <= {lim.max_wz:g} rad/s, scaled into each gait's envelope; swing apex {apex:g} m")
     if not robot.floating:
         return "fixed base: no walking"
     return f"{len(robot.feet)} feet: stands and balances, does not walk"
