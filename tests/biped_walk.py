@@ -5,8 +5,9 @@ open loop (the plan is the robot) and keeps every configuration; :func:`walk_met
 measures, from those configurations alone (forward kinematics, not the controller's own reports):
 
 - **slip**: how far a stance foot's frame moves while the plan has it on the ground (m);
-- **the CoM's ZMP margin**: the cart-table ZMP of the configurations' centre of mass,
-  p = c_xy − c_z·c̈_xy/(c̈_z + g) with c̈ by central differences, and its signed distance inside the
+- **the CoM's ZMP margin**: the ZMP the plan's pendulum gives the configurations' centre of mass,
+  p = c_xy − (c_z + κ)·c̈_xy/(c̈_z + g) with c̈ by central differences (κ the legs' pivot the plan
+  adds to the CoM's height, :mod:`wbik.core.walking.pivot`; 0: the cart-table), and its signed distance inside the
   support polygon of the soles on the ground at that tick (both ticks' supports: a central
   difference spans two ticks, a touch-down changes the support between them);
 - **the multibody ZMP margin**: the same with the rate of the centroidal angular momentum L̇
@@ -96,8 +97,9 @@ def walk_metrics(w: KinematicWalk, skip: int = 3) -> WalkMetrics:
     Ld = np.zeros_like(L)
     Ld[1:-1] = (L[2:] - L[:-2]) / (2 * dt)
     den = cdd[:, 2] + g
-    ct = com[:, :2] - com[:, 2:3] * cdd[:, :2] / den[:, None]
-    mb = ct + np.column_stack([-Ld[:, 1], Ld[:, 0]]) / (mass * den[:, None])
+    cart = com[:, :2] - com[:, 2:3] * cdd[:, :2] / den[:, None]
+    ct = cart - ctl.leg_pivot * cdd[:, :2] / den[:, None]
+    mb = cart + np.column_stack([-Ld[:, 1], Ld[:, 0]]) / (mass * den[:, None])
     m_ct, m_mb, slips = [], [], []
     anchor: list[np.ndarray | None] = [None, None]
     for k in range(skip, n - 2):

@@ -161,6 +161,33 @@ def test_the_pendulum_advances_exactly():
     np.testing.assert_allclose(plan.cd, cd, atol=1e-6)
 
 
+@pytest.mark.parametrize("name", ["g1", "talos"])
+def test_the_pendulum_carries_the_legs_pivot_of_the_ik(name):
+    """The plan's pendulum is h + κ high: κ from the model (the CoM moved by the pelvis over fixed feet)
+    is the angular momentum the IK's own configurations carry per unit of linear momentum while the
+    opening double support sways the CoM over the stance foot (no swing yet), within 10 %."""
+    robot = load_robot(name)
+    ctl = BipedController(robot)
+    assert 0.05 < ctl.leg_pivot < 0.2
+    assert ctl.lipm.omega == pytest.approx(math.sqrt(9.81 / (ctl.com_height + ctl.leg_pivot)), rel=1e-3)
+    m, d = robot.model, robot.model.createData()
+    qs = []
+    while True:
+        s = ctl.tick(0.002, BaseCommand(vx=0.1))
+        if s.biped.phase != "start" and len(qs) > 10:
+            break
+        if s.biped.phase == "start":
+            qs.append(s.q.copy())
+    h = []
+    for q0, q1 in zip(qs[:-1], qs[1:]):
+        pin.computeCentroidalMomentum(m, d, q0, pin.difference(m, q0, q1) / 0.002)
+        h.append(np.array(d.hg.vector))
+    h = np.array(h)[5:]
+    kappa_y = -np.linalg.lstsq(h[:, 1:2], h[:, 3], rcond=None)[0][0]   # L_x = −κ·(m ċ_y)
+    assert np.ptp(h[:, 1]) > 0.5                  # the CoM did sway (kg·m/s)
+    assert kappa_y == pytest.approx(ctl.leg_pivot, rel=0.1)
+
+
 # -- kinematic walks ---------------------------------------------------------------------------------
 def _script(cmd, until):
     return lambda t: BaseCommand(*cmd) if t < until else BaseCommand()

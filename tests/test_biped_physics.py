@@ -70,3 +70,25 @@ def test_a_short_closed_loop_walk_does_not_fall(name):
     p = np.array(log.position)
     assert p[-1, 0] - p[0, 0] > 0.4
     assert abs(np.array(log.rpy)[-1, 2]) < 0.15
+
+
+def test_menageries_g1_steps_in_place_without_a_fall():
+    """MuJoCo Menagerie's G1 (its own inertias, armatures, joint friction and capsule feet) stepping in
+    place for 7 s on the plan made for the URDF model: the pendulum with the legs' pivot (plan on the
+    CoM's height alone: the robot's DCM lags the plan's, the feedback drives the ZMP to the sole's outer
+    edge, the capsule heel rolls and the robot fell at 4.4 s)."""
+    from pathlib import Path
+
+    from wbik.core.walking.biped_controller import biped_options
+    from wbik.sim.menagerie_g1 import menagerie_g1_model
+
+    robot = load_robot("g1")
+    options = biped_options(robot)
+    options.auto_stand = False
+    ctl = BipedController(robot, options=options)
+    run = Lockstep(ctl, Simulation(menagerie_g1_model(Path(__file__).parent / "data" / "menagerie_g1")))
+    log = run.run(7.0, lambda t: BaseCommand(gait="walk") if t > 1.0 else BaseCommand())
+    assert not log.fell and log.ik_failed == 0
+    assert np.abs(np.array(log.rpy)[:, :2]).max() < 0.05
+    contacts = np.array(log.contacts)
+    assert contacts[len(contacts) // 2:].sum(axis=1).min() == 1   # it does step: single supports in the second half

@@ -48,6 +48,7 @@ from .biped_tracking import BipedIK, BipedTrackingOptions
 from .controller import FallOptions, WalkingState
 from .dcm import LipmPlan, ZmpPhase, phase_end_dcm, reference, start_zmp
 from .fall import fall_reason
+from .pivot import leg_pivot
 from .footsteps import LEFT, RIGHT, Footstep, FootstepOptions, FootstepPlanner, compose, first_side, offsets_from_stance
 from .sole_swing import SoleSwing
 from .soles import Sole, margin, robot_soles, shrink, support_polygon
@@ -87,6 +88,9 @@ class BipedOptions:
     apex_height: float = 0.05        # m, the sole's clearance at mid-swing
     swing_rise: float = 0.0          # share of a swing at each end with the sole moving straight up or down
     com_lowering: float = 0.0        # m, the walking CoM below the standing pose's
+    # m, added to the CoM's height for the pendulum's ω (the legs leaning about the ankles as the pelvis
+    # moves the CoM: :mod:`.pivot`); None: computed from the model at the standing pose, 0: the plain LIPM
+    leg_pivot: float | None = None
     spacing: float | None = None     # m, the feet's lateral distance while walking (None: the standing pose's)
     zmp_margin: float = 0.015        # m, the planned ZMP keeps this far inside the support polygon
     dcm_gain: float = 3.0            # k (1/s) of the DCM tracking law
@@ -179,6 +183,10 @@ class BipedController:
         self.com_height = float(com0[2] - sole_z) - o.com_lowering
         self.stand_height = float(q0[2] - sole_z)
         self.com_offset = com0[:2] - q0[:2]                # CoM − base in the base's heading frame (yaw 0)
+        # the pendulum's height: the CoM's plus the legs' pivot (the ZMP of the whole body under the plan's
+        # CoM accelerations, :mod:`.pivot`)
+        self.leg_pivot = float(o.leg_pivot) if o.leg_pivot is not None else leg_pivot(robot, q0)
+        self.pendulum_height = self.com_height + self.leg_pivot
         self.mass = float(pin.computeTotalMass(m))
 
         limits = BaseLimits(max_vx=max(o.envelope.max_vx, o.envelope.max_vx_backward), max_vy=o.envelope.max_vy,
@@ -204,11 +212,11 @@ class BipedController:
         self._support_memo: dict[tuple[object, ...], tuple[np.ndarray, np.ndarray]] = {}
         self._frozen_memo: dict[tuple[object, ...], tuple[list[Footstep], list[ZmpPhase]]] = {}
         centre = self._stance_midpoint()
-        self.lipm = LipmPlan(centre, self.com_height, o.dcm_gain, o.zmp_margin, float(-m.gravity.linear[2]))
+        self.lipm = LipmPlan(centre, self.pendulum_height, o.dcm_gain, o.zmp_margin, float(-m.gravity.linear[2]))
         self._start_zmp: np.ndarray | None = None   # the ZMP a walk starts from (dcm.start_zmp)
         self._stop_from: np.ndarray | None = None    # the ZMP a stop starts from
         self.tracker = BipedIK(robot, o.tracking)
-        self.feedback = BipedFeedback(robot, self.soles, self.side_foot, self.com_height, o.feedback)
+        self.feedback = BipedFeedback(robot, self.soles, self.side_foot, self.pendulum_height, o.feedback)
         self._report_plan: BipedPlan | None = None
         self.sole_targets = self._sole_poses(0.0)[0]
         self.com_target = self._com_target()
@@ -704,7 +712,7 @@ class BipedController:
         self._start_zmp = self._stop_from = None
         self._v_plan = self._a_plan = None
         fb.place(self.stance)
-        self.lipm = LipmPlan(fb.com[:2], self.com_height, o.dcm_gain, o.zmp_margin, self._gravity)
+        self.lipm = LipmPlan(fb.com[:2], self.pendulum_height, o.dcm_gain, o.zmp_margin, self._gravity)
         b = self.base.state
         b.vx = b.vy = b.wz = 0.0
         self.sole_targets, self._vels = self._sole_poses(0.0)

@@ -89,12 +89,13 @@ class BipedFeedbackOptions:
 class BipedFeedback:
     """The closed-loop state of one biped controller (see the module docstring)."""
 
-    def __init__(self, robot: Robot, soles: list[Sole], side_foot: list[int], com_height: float,
+    def __init__(self, robot: Robot, soles: list[Sole], side_foot: list[int], pendulum_height: float,
                  options: BipedFeedbackOptions | None = None):
+        """``pendulum_height``: the height of the plan's pendulum (its ω, for the measured DCM)."""
         self.robot = robot
         self.options = o = options or BipedFeedbackOptions()
         self.soles, self.side_foot = soles, side_foot
-        self.omega = math.sqrt(-float(robot.model.gravity.linear[2]) / com_height)
+        self.omega = math.sqrt(-float(robot.model.gravity.linear[2]) / pendulum_height)
         depth = float(np.mean([s.depth for s in soles]))
         est = o.estimator
         if est.foot_height_offset == 0.0 and est.foot_radius == 0.0:
