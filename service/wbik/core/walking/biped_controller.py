@@ -48,8 +48,8 @@ from .biped_tracking import BipedIK, BipedTrackingOptions
 from .controller import FallOptions, WalkingState
 from .dcm import LipmPlan, ZmpPhase, phase_end_dcm, reference, start_zmp
 from .fall import fall_reason
-from .pivot import leg_pivot
 from .footsteps import LEFT, RIGHT, Footstep, FootstepOptions, FootstepPlanner, compose, first_side, offsets_from_stance
+from .pivot import leg_pivot
 from .sole_swing import SoleSwing
 from .soles import Sole, margin, robot_soles, shrink, support_polygon
 from .terrain import FlatTerrain, Terrain
