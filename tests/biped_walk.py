@@ -9,7 +9,8 @@ measures, from those configurations alone (forward kinematics, not the controlle
   p = c_xy − (c_z + κ)·c̈_xy/(c̈_z + g) with c̈ by central differences (κ the legs' pivot the plan
   adds to the CoM's height, :mod:`wbik.core.walking.pivot`; 0: the cart-table), and its signed distance inside the
   support polygon of the soles on the ground at that tick (both ticks' supports: a central
-  difference spans two ticks, a touch-down changes the support between them);
+  difference spans two ticks, a touch-down changes the support between them), the model's soles (the
+  controller plans inside them shrunk by its ``sole_margin``);
 - **the multibody ZMP margin**: the same with the rate of the centroidal angular momentum L̇
   (pinocchio's centroidal momentum of the configurations, finite differences), the ZMP of the
   whole body's motion: p_x −= L̇_y/(m(c̈_z + g)), p_y += L̇_x/(m(c̈_z + g)) — reported, not a target
@@ -30,7 +31,7 @@ import pinocchio as pin
 from wbik.core import load_robot
 from wbik.core.walking import BaseCommand
 from wbik.core.walking.biped_controller import BipedController, BipedOptions, biped_options
-from wbik.core.walking.soles import margin, support_polygon
+from wbik.core.walking.soles import margin, robot_soles, support_polygon
 
 
 @dataclass
@@ -81,6 +82,7 @@ def walk_metrics(w: KinematicWalk, skip: int = 3) -> WalkMetrics:
     feet = np.empty((n, 2, 3))
     yaw = np.empty((n, 2))
     fids = [r.frame_id(f) for f in r.feet]
+    model_soles = robot_soles(r)   # the model's soles (robot.feet order), not the controller's shrunk ones
     for k, q in enumerate(qs):
         com[k] = pin.centerOfMass(m, d, q)
         pin.framesForwardKinematics(m, d, q)
@@ -106,9 +108,8 @@ def walk_metrics(w: KinematicWalk, skip: int = 3) -> WalkMetrics:
         s, nxt = states[k], states[k + 1]
         soles, poses = [], []
         for i in range(2):
-            side = ctl.side_foot.index(i)
             if s.contacts[i] or nxt.contacts[i]:
-                soles.append(ctl.soles[side])
+                soles.append(model_soles[i])
                 poses.append((feet[k, i, 0], feet[k, i, 1], yaw[k, i]))
             if s.contacts[i]:
                 if anchor[i] is None:

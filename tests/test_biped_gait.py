@@ -18,7 +18,7 @@ from wbik.core.walking.biped_controller import BipedController, biped_options
 from wbik.core.walking.dcm import LipmPlan, ZmpPhase, phase_end_dcm, reference, start_zmp
 from wbik.core.walking.factory import is_biped, make_controller, walking_envelope
 from wbik.core.walking.footsteps import LEFT, RIGHT, first_side, relative
-from wbik.core.walking.soles import clamp_into, convex_hull, margin, polygon_inradius, robot_soles, shrink
+from wbik.core.walking.soles import clamp_into, convex_hull, margin, polygon_inradius, robot_soles, shrink, shrunk
 
 
 # -- soles ------------------------------------------------------------------------------------------
@@ -186,6 +186,26 @@ def test_the_pendulum_carries_the_legs_pivot_of_the_ik(name):
     kappa_y = -np.linalg.lstsq(h[:, 1:2], h[:, 3], rcond=None)[0][0]   # L_x = −κ·(m ċ_y)
     assert np.ptp(h[:, 1]) > 0.5                  # the CoM did sway (kg·m/s)
     assert kappa_y == pytest.approx(ctl.leg_pivot, rel=0.1)
+
+
+def test_the_controller_plans_on_the_soles_shrunk_by_its_margin():
+    """The plan's soles and the feedforward's contact points are the model's soles shrunk by
+    ``sole_margin`` (every corner 1 cm inside the model's sole); the footsteps keep the model's soles
+    apart; a margin that leaves no sole is refused."""
+    robot = load_robot("g1")
+    model = robot_soles(robot)
+    ctl = BipedController(robot)
+    for side in (LEFT, RIGHT):
+        full = model[ctl.side_foot[side]]
+        sole = ctl.soles[side]
+        assert sole.depth == full.depth and sole.frame == full.frame
+        assert min(margin(c, full.corners) for c in sole.corners) == pytest.approx(0.01, abs=1e-9)
+        points = ctl.feedback.feedforward.points[ctl.side_foot[side]]
+        np.testing.assert_allclose(points[:, :2], sole.corners)
+    assert ctl.planner.boxes[0] == model[ctl.side_foot[LEFT]].box[:4]
+    with pytest.raises(ValueError, match="sole margin"):
+        shrunk(model[0], model[0].inradius() + 0.001)
+    assert shrunk(model[0], 0.0) is model[0]
 
 
 # -- kinematic walks ---------------------------------------------------------------------------------

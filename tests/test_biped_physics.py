@@ -92,3 +92,37 @@ def test_menageries_g1_steps_in_place_without_a_fall():
     assert np.abs(np.array(log.rpy)[:, :2]).max() < 0.05
     contacts = np.array(log.contacts)
     assert contacts[len(contacts) // 2:].sum(axis=1).min() == 1   # it does step: single supports in the second half
+
+
+def test_the_feedforward_keeps_the_centre_of_pressure_off_the_soles_edges():
+    """Walking closed loop, the soles' feedforward asks each standing sole for a centre of pressure at least
+    ``sole_margin`` inside the model's sole (the swinging leg's momentum asks for the heel and the toe; with
+    the model's own corners the QP put it on the edge, where a sole that is not exactly the model's rolls)."""
+    from wbik.core.walking.soles import margin
+
+    robot = load_robot("g1")
+    ctl = BipedController(robot)
+    model_soles = robot_soles(robot)
+    ff = ctl.feedback.feedforward
+    cops = []
+    compute = ff.compute
+
+    def recording(q, *args, **kwargs):
+        out = compute(q, *args, **kwargs)
+        forces, contacts = out[-1].contact_forces, args[1]
+        if forces is not None:
+            k = 0
+            for i, down in enumerate(contacts):
+                if down:
+                    f = np.asarray(forces[k:k + len(ff.points[i])])
+                    k += len(ff.points[i])
+                    if f[:, 2].sum() > 50.0:
+                        cops.append((i, (ff.points[i][:, :2] * f[:, 2:3]).sum(axis=0) / f[:, 2].sum()))
+        return out
+
+    ff.compute = recording
+    run = Lockstep(ctl, Simulation.for_robot("g1"))
+    log = run.run(3.5, lambda t: BaseCommand(vx=0.3) if t > 0.5 else BaseCommand())
+    assert not log.fell and len(cops) > 1000
+    least = min(margin(c, model_soles[i].corners) for i, c in cops)
+    assert least >= 0.01 - 1e-6          # the default sole_margin, 1 cm

@@ -51,7 +51,7 @@ from .fall import fall_reason
 from .footsteps import LEFT, RIGHT, Footstep, FootstepOptions, FootstepPlanner, compose, first_side, offsets_from_stance
 from .pivot import leg_pivot
 from .sole_swing import SoleSwing
-from .soles import Sole, margin, robot_soles, shrink, support_polygon
+from .soles import Sole, margin, robot_soles, shrink, shrunk, support_polygon
 from .terrain import FlatTerrain, Terrain
 from .tracking import StepInfo
 
@@ -93,6 +93,11 @@ class BipedOptions:
     leg_pivot: float | None = None
     spacing: float | None = None     # m, the feet's lateral distance while walking (None: the standing pose's)
     zmp_margin: float = 0.015        # m, the planned ZMP keeps this far inside the support polygon
+    # m: the plan's supports and the feedforward's contact points are the model's soles shrunk by this much
+    # (the centre of pressure is asked no nearer an edge than that): a model's sole is not the robot's
+    # (rounded or rubber edges, capsules or a mesh that touch where the URDF's corners do not), and a foot
+    # asked for its very edge rolls onto it (docs/walking-bipeds.md). The footsteps keep the full soles apart.
+    sole_margin: float = 0.01
     dcm_gain: float = 3.0            # k (1/s) of the DCM tracking law
     horizon: int = 4                 # footsteps planned ahead for the ZMP plan
     max_step_adjust: float = 0.08    # m: how far a landing may move from its nominal place (step adjustment)
@@ -170,11 +175,12 @@ class BipedController:
         feet0 = [self.fk_data.oMf[f] for f in self.foot_ids]
         left = 0 if feet0[0].translation[1] >= feet0[1].translation[1] else 1
         self.side_foot = [left, 1 - left]                  # side → index into robot.feet
-        self.soles: list[Sole] = [soles[self.side_foot[s]] for s in (LEFT, RIGHT)]
+        full = [soles[self.side_foot[s]] for s in (LEFT, RIGHT)]
+        self.soles: list[Sole] = [shrunk(sole, o.sole_margin) for sole in full]
         feet_xy = np.array([feet0[self.side_foot[s]].translation[:2] for s in (LEFT, RIGHT)])
         feet_yaw = [_yaw(feet0[self.side_foot[s]].rotation) for s in (LEFT, RIGHT)]
         offsets = offsets_from_stance(feet_xy, feet_yaw, q0[:2], 0.0, o.spacing)
-        self.planner = FootstepPlanner(offsets, [s.box[:4] for s in self.soles], o.footsteps)
+        self.planner = FootstepPlanner(offsets, [s.box[:4] for s in full], o.footsteps)
 
         # heights: the CoM and the base above the soles in the standing pose
         pin.centerOfMass(m, self.fk_data, q0)

@@ -67,6 +67,17 @@ class Sole:
         return polygon_inradius(self.corners)
 
 
+def shrunk(sole: Sole, by: float) -> Sole:
+    """``sole`` with every edge moved inward by ``by`` (m), same frame and depth; ValueError when
+    nothing of it would be left (``by`` negative, or not below the sole's inradius)."""
+    if by == 0.0:
+        return sole
+    if not (math.isfinite(by) and 0.0 < by < sole.inradius()):
+        raise ValueError(f"a sole margin must be in [0, {sole.inradius():.4f}) m for the sole of {sole.frame!r}, "
+                         f"got {by!r}")
+    return Sole(sole.frame, shrink(sole.corners, by), sole.depth)
+
+
 def rectangle(x_min: float, x_max: float, y_min: float, y_max: float) -> np.ndarray:
     return np.array([[x_min, y_min], [x_max, y_min], [x_max, y_max], [x_min, y_max]], dtype=float)
 
