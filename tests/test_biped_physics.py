@@ -70,3 +70,59 @@ def test_a_short_closed_loop_walk_does_not_fall(name):
     p = np.array(log.position)
     assert p[-1, 0] - p[0, 0] > 0.4
     assert abs(np.array(log.rpy)[-1, 2]) < 0.15
+
+
+def test_menageries_g1_steps_in_place_without_a_fall():
+    """MuJoCo Menagerie's G1 (its own inertias, armatures, joint friction and capsule feet) stepping in
+    place for 7 s on the plan made for the URDF model: the pendulum with the legs' pivot (plan on the
+    CoM's height alone: the robot's DCM lags the plan's, the feedback drives the ZMP to the sole's outer
+    edge, the capsule heel rolls and the robot fell at 4.4 s)."""
+    from pathlib import Path
+
+    from wbik.core.walking.biped_controller import biped_options
+    from wbik.sim.menagerie_g1 import menagerie_g1_model
+
+    robot = load_robot("g1")
+    options = biped_options(robot)
+    options.auto_stand = False
+    ctl = BipedController(robot, options=options)
+    run = Lockstep(ctl, Simulation(menagerie_g1_model(Path(__file__).parent / "data" / "menagerie_g1")))
+    log = run.run(7.0, lambda t: BaseCommand(gait="walk") if t > 1.0 else BaseCommand())
+    assert not log.fell and log.ik_failed == 0
+    assert np.abs(np.array(log.rpy)[:, :2]).max() < 0.05
+    contacts = np.array(log.contacts)
+    assert contacts[len(contacts) // 2:].sum(axis=1).min() == 1   # it does step: single supports in the second half
+
+
+def test_the_feedforward_keeps_the_centre_of_pressure_off_the_soles_edges():
+    """Walking closed loop, the soles' feedforward asks each standing sole for a centre of pressure at least
+    ``sole_margin`` inside the model's sole (the swinging leg's momentum asks for the heel and the toe; with
+    the model's own corners the QP put it on the edge, where a sole that is not exactly the model's rolls)."""
+    from wbik.core.walking.soles import margin
+
+    robot = load_robot("g1")
+    ctl = BipedController(robot)
+    model_soles = robot_soles(robot)
+    ff = ctl.feedback.feedforward
+    cops = []
+    compute = ff.compute
+
+    def recording(q, *args, **kwargs):
+        out = compute(q, *args, **kwargs)
+        forces, contacts = out[-1].contact_forces, args[1]
+        if forces is not None:
+            k = 0
+            for i, down in enumerate(contacts):
+                if down:
+                    f = np.asarray(forces[k:k + len(ff.points[i])])
+                    k += len(ff.points[i])
+                    if f[:, 2].sum() > 50.0:
+                        cops.append((i, (ff.points[i][:, :2] * f[:, 2:3]).sum(axis=0) / f[:, 2].sum()))
+        return out
+
+    ff.compute = recording
+    run = Lockstep(ctl, Simulation.for_robot("g1"))
+    log = run.run(3.5, lambda t: BaseCommand(vx=0.3) if t > 0.5 else BaseCommand())
+    assert not log.fell and len(cops) > 1000
+    least = min(margin(c, model_soles[i].corners) for i, c in cops)
+    assert least >= 0.01 - 1e-6          # the default sole_margin, 1 cm

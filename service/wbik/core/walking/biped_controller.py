@@ -49,8 +49,9 @@ from .controller import FallOptions, WalkingState
 from .dcm import LipmPlan, ZmpPhase, phase_end_dcm, reference, start_zmp
 from .fall import fall_reason
 from .footsteps import LEFT, RIGHT, Footstep, FootstepOptions, FootstepPlanner, compose, first_side, offsets_from_stance
+from .pivot import leg_pivot
 from .sole_swing import SoleSwing
-from .soles import Sole, margin, robot_soles, shrink, support_polygon
+from .soles import Sole, margin, robot_soles, shrink, shrunk, support_polygon
 from .terrain import FlatTerrain, Terrain
 from .tracking import StepInfo
 
@@ -87,8 +88,16 @@ class BipedOptions:
     apex_height: float = 0.05        # m, the sole's clearance at mid-swing
     swing_rise: float = 0.0          # share of a swing at each end with the sole moving straight up or down
     com_lowering: float = 0.0        # m, the walking CoM below the standing pose's
+    # m, added to the CoM's height for the pendulum's ω (the legs leaning about the ankles as the pelvis
+    # moves the CoM: :mod:`.pivot`); None: computed from the model at the standing pose, 0: the plain LIPM
+    leg_pivot: float | None = None
     spacing: float | None = None     # m, the feet's lateral distance while walking (None: the standing pose's)
     zmp_margin: float = 0.015        # m, the planned ZMP keeps this far inside the support polygon
+    # m: the plan's supports and the feedforward's contact points are the model's soles shrunk by this much
+    # (the centre of pressure is asked no nearer an edge than that): a model's sole is not the robot's
+    # (rounded or rubber edges, capsules or a mesh that touch where the URDF's corners do not), and a foot
+    # asked for its very edge rolls onto it (docs/walking-bipeds.md). The footsteps keep the full soles apart.
+    sole_margin: float = 0.01
     dcm_gain: float = 3.0            # k (1/s) of the DCM tracking law
     horizon: int = 4                 # footsteps planned ahead for the ZMP plan
     max_step_adjust: float = 0.08    # m: how far a landing may move from its nominal place (step adjustment)
@@ -166,11 +175,12 @@ class BipedController:
         feet0 = [self.fk_data.oMf[f] for f in self.foot_ids]
         left = 0 if feet0[0].translation[1] >= feet0[1].translation[1] else 1
         self.side_foot = [left, 1 - left]                  # side → index into robot.feet
-        self.soles: list[Sole] = [soles[self.side_foot[s]] for s in (LEFT, RIGHT)]
+        full = [soles[self.side_foot[s]] for s in (LEFT, RIGHT)]
+        self.soles: list[Sole] = [shrunk(sole, o.sole_margin) for sole in full]
         feet_xy = np.array([feet0[self.side_foot[s]].translation[:2] for s in (LEFT, RIGHT)])
         feet_yaw = [_yaw(feet0[self.side_foot[s]].rotation) for s in (LEFT, RIGHT)]
         offsets = offsets_from_stance(feet_xy, feet_yaw, q0[:2], 0.0, o.spacing)
-        self.planner = FootstepPlanner(offsets, [s.box[:4] for s in self.soles], o.footsteps)
+        self.planner = FootstepPlanner(offsets, [s.box[:4] for s in full], o.footsteps)
 
         # heights: the CoM and the base above the soles in the standing pose
         pin.centerOfMass(m, self.fk_data, q0)
@@ -179,6 +189,10 @@ class BipedController:
         self.com_height = float(com0[2] - sole_z) - o.com_lowering
         self.stand_height = float(q0[2] - sole_z)
         self.com_offset = com0[:2] - q0[:2]                # CoM − base in the base's heading frame (yaw 0)
+        # the pendulum's height: the CoM's plus the legs' pivot (the ZMP of the whole body under the plan's
+        # CoM accelerations, :mod:`.pivot`)
+        self.leg_pivot = float(o.leg_pivot) if o.leg_pivot is not None else leg_pivot(robot, q0)
+        self.pendulum_height = self.com_height + self.leg_pivot
         self.mass = float(pin.computeTotalMass(m))
 
         limits = BaseLimits(max_vx=max(o.envelope.max_vx, o.envelope.max_vx_backward), max_vy=o.envelope.max_vy,
@@ -204,11 +218,11 @@ class BipedController:
         self._support_memo: dict[tuple[object, ...], tuple[np.ndarray, np.ndarray]] = {}
         self._frozen_memo: dict[tuple[object, ...], tuple[list[Footstep], list[ZmpPhase]]] = {}
         centre = self._stance_midpoint()
-        self.lipm = LipmPlan(centre, self.com_height, o.dcm_gain, o.zmp_margin, float(-m.gravity.linear[2]))
+        self.lipm = LipmPlan(centre, self.pendulum_height, o.dcm_gain, o.zmp_margin, float(-m.gravity.linear[2]))
         self._start_zmp: np.ndarray | None = None   # the ZMP a walk starts from (dcm.start_zmp)
         self._stop_from: np.ndarray | None = None    # the ZMP a stop starts from
         self.tracker = BipedIK(robot, o.tracking)
-        self.feedback = BipedFeedback(robot, self.soles, self.side_foot, self.com_height, o.feedback)
+        self.feedback = BipedFeedback(robot, self.soles, self.side_foot, self.pendulum_height, o.feedback)
         self._report_plan: BipedPlan | None = None
         self.sole_targets = self._sole_poses(0.0)[0]
         self.com_target = self._com_target()
@@ -704,7 +718,7 @@ class BipedController:
         self._start_zmp = self._stop_from = None
         self._v_plan = self._a_plan = None
         fb.place(self.stance)
-        self.lipm = LipmPlan(fb.com[:2], self.com_height, o.dcm_gain, o.zmp_margin, self._gravity)
+        self.lipm = LipmPlan(fb.com[:2], self.pendulum_height, o.dcm_gain, o.zmp_margin, self._gravity)
         b = self.base.state
         b.vx = b.vy = b.wz = 0.0
         self.sole_targets, self._vels = self._sole_poses(0.0)
