@@ -105,3 +105,17 @@ def test_trots_sideways_at_the_commanded_speed(model):
     assert abs(vy - 0.3) <= 0.1 * 0.3 and abs(vx) < 0.03 and abs(wz) < 0.05, (vx, vy, wz)
     roll = np.array(log.rpy)[-1500:, 0]
     assert np.sqrt(np.mean(roll ** 2)) < 0.12  # rocking, bounded (it grew to a fall)
+
+
+@pytest.mark.parametrize("model", ["own", "menagerie"])
+def test_trots_sideways_without_drifting_backward(model):
+    """Sideways at 0.2 m/s the trunk crept backward (5.4 cm per 5 m on the URDF's model, 9.6 cm on
+    Menagerie's): the leading feet land late, and pushed by a stance force while still in the air they
+    struck the ground and slid, the foot diagonal to them carried the trunk alone and crept. A planned
+    stance foot now applies its force once the robot's contact says it touched (:mod:`.landing_load`)."""
+    run = Lockstep(WalkingController(load_robot("go1")), _sim(model))
+    log = run.run(8.0, BaseCommand(vy=0.2, gait="trot"))
+    assert not log.fell, f"fell at {log.fell_at:.2f} s"
+    drift = log.lateral_drift(5.0)
+    assert drift < 0.05, f"{100 * drift:.1f} cm of drift per 5 m"
+    assert abs(log.velocity_heading(last=5.0)[1] - 0.2) <= 0.1 * 0.2

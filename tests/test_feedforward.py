@@ -101,6 +101,30 @@ def test_gravity_matches_pinocchio_for_a_foot_in_the_air(go1, ff):
     assert not forces.any()
 
 
+def test_a_foot_not_yet_down_applies_none_of_its_force(go1, ff):
+    """``applied``: the distribution still balances over every planned stance foot, but a foot the robot
+    has not put down (λ = 0) is not pushed against the ground: its leg gets the gravity torque alone, the
+    feet on the ground keep the share the distribution gave them (not the whole weight), a half-landed
+    foot applies half of its force."""
+    q = go1.q_stand
+    contacts = [True] * 4
+    tau_all, _, _, f_all, info_all = ff.compute(q, None, contacts)
+    tau, _, _, forces, info = ff.compute(q, None, contacts, applied=[0.0, 1.0, 1.0, 0.5])
+    assert info.status == info_all.status == "ok"
+    assert not forces[0].any()
+    np.testing.assert_allclose(forces[1:3], f_all[1:3], atol=1e-12)
+    np.testing.assert_allclose(forces[3], 0.5 * f_all[3], atol=1e-12)
+    g = pin.computeGeneralizedGravity(go1.model, go1.model.createData(), q)[go1.idx_v]
+    legs = [np.asarray(go1.legs[f], dtype=int) for f in go1.feet]
+    np.testing.assert_allclose(tau[legs[0]], g[legs[0]], atol=1e-12)           # FL: its own gravity only
+    np.testing.assert_allclose(tau[legs[1]], tau_all[legs[1]], atol=1e-12)    # FR: as planned
+    assert abs(tau[legs[3]] - g[legs[3]]).max() < abs(tau_all[legs[3]] - g[legs[3]]).max()
+    with pytest.raises(ValueError):
+        ff.compute(q, None, contacts, applied=[1.0, 1.0, 1.0])
+    with pytest.raises(ValueError):
+        ff.compute(q, None, contacts, applied=[1.5, 1.0, 1.0, 1.0])
+
+
 @pytest.mark.parametrize("pair", [(0, 3), (1, 2)])
 def test_trot_pair_stays_in_the_cones_and_reports_the_unbalanced_moment(go1, ff, pair):
     """Two diagonal feet cannot hold the moment of gravity about their line: the QP returns the closest

@@ -18,6 +18,12 @@ centre of mass c, torque T, world axes) enters as its base generalised force
 [Rᵀ F; Rᵀ T + c_b × Rᵀ F] (c_b = Rᵀ(c − p_base)), and a desired acceleration (a of the centre of
 mass, α of the body, world) as the wrench (m·a, I_G·α) with I_G the centroidal composite inertia.
 
+**Feet the plan puts down before the robot does.** ``applied`` (per foot, λ ∈ [0, 1]) is the share of
+its distributed force a stance foot's torques apply: the QP balances the base over every planned
+stance foot, then τ = g_joints − Σ λ_i J_i,jointsᵀ f_i. A foot still in the air at its planned
+touch-down (λ = 0) is not driven into a ground it has not reached; the feet on the ground carry the
+share the distribution gave them, not the whole weight (see :mod:`wbik.core.walking.landing_load`).
+
 A QP that fails is reported in :class:`FeedforwardInfo` and τ falls back to the joints' gravity
 g_joints(q) (flagged); τ is clipped to the URDF effort limits, the clipped joints counted.
 
@@ -127,7 +133,8 @@ class Feedforward:
     def compute(self, q: np.ndarray, dq: np.ndarray | None = None, contacts: Iterable[bool] | None = None,
                 normals: HasNormal | ArrayLike | None = None, base_wrench_extra: np.ndarray | None = None,
                 base_acceleration: np.ndarray | None = None,
-                motion: tuple[np.ndarray, np.ndarray] | None = None) -> FeedforwardResult:
+                motion: tuple[np.ndarray, np.ndarray] | None = None,
+                applied: ArrayLike | None = None) -> FeedforwardResult:
         """(tau, kp, kd, forces, info) for configuration ``q`` (nq) and ``contacts`` (``robot.feet`` order).
 
         ``dq`` (nv) is used only with ``velocity_terms``. ``motion`` = (v, a), both nv, when given:
@@ -144,7 +151,9 @@ class Feedforward:
         n_feet × 3 array, or a terrain with ``normal(x, y)``. ``base_wrench_extra``: (F, T) world
         axes, F at the centre of mass; ``base_acceleration``: (a, α) world (with ``motion``, fold a
         desired acceleration into its a instead: it is the cheaper way). ``forces`` is
-        n_feet × 3 (world, zero for swing feet).
+        n_feet × 3 (world, zero for swing feet). ``applied``: per foot (``robot.feet`` order) the share
+        λ ∈ [0, 1] of its distributed force the torques apply (module docstring; None: all of it);
+        ``forces`` are then the applied ones.
         """
         r, m, d = self.robot, self.model, self.data
         q = np.asarray(q, dtype=float)
@@ -198,6 +207,12 @@ class Feedforward:
             info = FeedforwardInfo("qp_failed", k, False, math.nan, math.nan, True, True,
                                    message=f"stance-force QP failed, gravity-only feedforward: {exc}")
             return self._finish(tau_g, kp, kd, forces, info)
+        if applied is not None:
+            lam = np.asarray(applied, dtype=float)
+            if lam.shape != (self.n_feet,) or not np.all((lam >= 0.0) & (lam <= 1.0)):
+                raise ValueError(f"applied must be {self.n_feet} shares in [0, 1]")
+            owners = stance if self.points is None else [stance[j] for j in owner]
+            res.forces *= lam[owners][:, None]
         if M_h is not None:
             tau = self._consistent(M_h[0], M_h[1], a_m, J.T.dot(res.forces.reshape(-1)))
         else:

@@ -16,7 +16,8 @@ Given a :class:`~wbik.core.measurement.Measurement` every tick, the controller
 5. feeds forward τ = gravity + the stance-force distribution (:class:`~wbik.core.dynamics.Feedforward`)
    on the estimated configuration, with a PD of the base toward the plan as the desired
    acceleration (:func:`~wbik.core.dynamics.base_feedback.base_acceleration`), and suggests
-   stance/swing gains per joint.
+   stance/swing gains per joint; a planned stance foot the robot has not yet put down applies
+   none of its force, then ramps it in (:mod:`.landing_load`).
 
 Swings start where the measured foot is at lift-off. Without measurements nothing of this runs:
 the plan is the robot (open loop), and τ, kp, kd are computed on the plan.
@@ -39,6 +40,7 @@ from ..measurement import Measurement
 from ..robot import Robot
 from .base_command import BaseState
 from .gait import Gait
+from .landing_load import LandingLoad
 from .terrain import Terrain
 
 
@@ -64,6 +66,9 @@ class FeedbackOptions:
     # the robot again (shorter gaps: the estimate goes on, the plan stays where it is)
     estimate_hold: float = 0.5
     feedforward: bool = True            # send τ = gravity + stance forces (and the base PD)
+    # a planned stance foot's torques apply its stance force once the robot's contacts say it touched,
+    # ramped in over landing_ramp s (None: the plan's contacts alone, as planned); see .landing_load
+    landing_ramp: float | None = 0.02
     base_gains: BaseFeedbackGains = field(default_factory=lambda: BaseFeedbackGains(yaw=True))
     estimator: EstimatorOptions = field(default_factory=EstimatorOptions)
     forces: FeedforwardOptions = field(default_factory=FeedforwardOptions)
@@ -71,6 +76,8 @@ class FeedbackOptions:
     def validate(self) -> None:
         if self.warm_start not in ("measured", "plan"):
             raise ValueError(f"warm_start must be 'measured' or 'plan', got {self.warm_start!r}")
+        if self.landing_ramp is not None and not (math.isfinite(self.landing_ramp) and self.landing_ramp >= 0):
+            raise ValueError(f"landing_ramp must be None or finite and non-negative, got {self.landing_ramp!r}")
         for name in ("reanchor_tau", "max_lag", "max_yaw_lag", "ki_height", "estimate_hold",
                      "max_height_correction", "ki_attitude", "max_attitude_correction"):
             v = getattr(self, name)
@@ -95,6 +102,7 @@ class Feedback:
             self._estimator_options = replace(o.estimator, foot_radius=robot.foot_radius)
         self.estimator = BaseEstimator(robot, self._estimator_options)
         self.feedforward = Feedforward(robot, o.forces)
+        self.landing = LandingLoad(len(robot.feet), o.landing_ramp or 0.0) if o.landing_ramp is not None else None
         self.height_correction = 0.0
         self.attitude_correction = np.zeros(2)  # roll, pitch
         self.estimate: BaseEstimate | None = None  # at the tick (propagated)
@@ -112,6 +120,8 @@ class Feedback:
         self.attitude_correction[:] = 0.0
         self.estimate = self.fused = self.measurement = None
         self.age = 0.0
+        if self.landing is not None:
+            self.landing.reset()
 
     def estimate_base(self, measurement: Measurement, dt: float, gait: Gait | str, leg_phases: Sequence[float],
                       contacts: Sequence[bool], terrain: Terrain | None, age: float = 0.0) -> BaseEstimate:
@@ -123,6 +133,8 @@ class Feedback:
             self.fused = self.estimator.update(measurement, dt, contacts, progress, terrain)
             self.measurement = measurement
         self.age = max(0.0, float(age))
+        if self.landing is not None:
+            self.landing.update(dt, contacts, self.measurement.contacts if self.measurement is not None else None)
         self.estimate = self.fused.propagated(self.age)
         return self.estimate
 
@@ -197,5 +209,7 @@ class Feedback:
                                       est.linear_velocity, R.dot(est.angular_velocity),
                                       plan_pose.translation, plan_pose.rotation, plan_velocity_world, None)
         normals = None if terrain is None or getattr(terrain, "name", "") == "flat" else terrain  # None: +z everywhere
-        tau, kp, kd, _, info = self.feedforward.compute(q, None, contacts, normals, None, accel)
+        ld = self.landing  # with an estimate only: the robot's contacts say which feet are down
+        applied = ld.share if ld is not None and ld.partial and est is not None and plan_pose is not None else None
+        tau, kp, kd, _, info = self.feedforward.compute(q, None, contacts, normals, None, accel, applied=applied)
         return tau, kp, kd, info
