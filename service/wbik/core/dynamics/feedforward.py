@@ -39,7 +39,7 @@ cannot (the feet's ``forces`` reported are each sole's net force).
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -134,7 +134,7 @@ class Feedforward:
                 normals: HasNormal | ArrayLike | None = None, base_wrench_extra: np.ndarray | None = None,
                 base_acceleration: np.ndarray | None = None,
                 motion: tuple[np.ndarray, np.ndarray] | None = None,
-                applied: ArrayLike | None = None) -> FeedforwardResult:
+                applied: Sequence[float] | np.ndarray | None = None) -> FeedforwardResult:
         """(tau, kp, kd, forces, info) for configuration ``q`` (nq) and ``contacts`` (``robot.feet`` order).
 
         ``dq`` (nv) is used only with ``velocity_terms``. ``motion`` = (v, a), both nv, when given:
@@ -208,11 +208,11 @@ class Feedforward:
                                    message=f"stance-force QP failed, gravity-only feedforward: {exc}")
             return self._finish(tau_g, kp, kd, forces, info)
         if applied is not None:
-            lam = np.asarray(applied, dtype=float)
-            if lam.shape != (self.n_feet,) or not np.all((lam >= 0.0) & (lam <= 1.0)):
+            lam = [float(x) for x in applied]  # plain floats: four feet cost less than numpy's per-call overhead
+            if len(lam) != self.n_feet or not (min(lam) >= 0.0 and max(lam) <= 1.0):
                 raise ValueError(f"applied must be {self.n_feet} shares in [0, 1]")
             owners = stance if self.points is None else [stance[j] for j in owner]
-            res.forces *= lam[owners][:, None]
+            res.forces *= np.array([lam[i] for i in owners])[:, None]
         if M_h is not None:
             tau = self._consistent(M_h[0], M_h[1], a_m, J.T.dot(res.forces.reshape(-1)))
         else:

@@ -40,7 +40,7 @@ class LandingLoad:
             raise ValueError(f"the landing ramp must be finite and ≥ 0, got {ramp!r}")
         self.n_feet = n_feet
         self.ramp = float(ramp)
-        self.touched = np.full(n_feet, math.inf)  # s since each stance foot first touched; −1: not yet; ∞: from the start
+        self.touched = np.full(n_feet, math.inf)  # s since each foot first touched; −1: not yet; ∞: from the start
         self.share = np.ones(n_feet)
         self.partial = False                       # some foot has λ < 1 (a swinging one too: it may land this tick)
 
@@ -50,7 +50,8 @@ class LandingLoad:
         self.share[:] = 1.0
         self.partial = False
 
-    def update(self, dt: float, planned: Sequence[bool], measured: Sequence[bool] | None) -> np.ndarray:
+    def update(self, dt: float, planned: Sequence[bool],
+               measured: Sequence[bool] | np.ndarray | None) -> np.ndarray:
         """λ per foot this tick, from the plan's contacts and the robot's (None: not measured)."""
         t, share = self.touched, self.share
         partial = False
