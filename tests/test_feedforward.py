@@ -13,7 +13,7 @@ import math
 import numpy as np
 import pinocchio as pin
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import example, given, settings, strategies as st
 
 from wbik.core import load_robot
 from wbik.core.dynamics import (
@@ -247,18 +247,30 @@ def test_gains_stance_vs_swing_scaled_by_the_load(go1, ff):
 
 
 def test_qp_backend_failure_falls_back_to_gravity_flagged(go1):
-    """A backend that fails is reported, never hidden: τ falls back to the joints' gravity, flagged.
+    """A backend that fails is retried once by another (proxqp), and when that fails too it is reported,
+    never hidden: τ falls back to the joints' gravity, flagged.
 
     The failure is real: daqp capped at one active-set change per call cannot settle a QP whose
     cones bind on several feet (a sideways push beyond friction plus a yaw torque).
     """
+    from wbik.core.backends import make_backend
+    from wbik.core.dynamics.stance_forces import RETRY_BACKEND
+
     ff = Feedforward(go1)
     wrench = np.r_[0.0, 2.0 * DEFAULT_MU * ff.weight, 0.0, 0.0, 0.0, 30.0]
-    _, _, _, _, ok = ff.compute(go1.q_stand, None, [True] * 4, base_wrench_extra=wrench)
-    assert ok.solver_called and not ok.fallback
+    _, _, _, exact, ok = ff.compute(go1.q_stand, None, [True] * 4, base_wrench_extra=wrench)
+    assert ok.solver_called and not ok.fallback and ff.qp.retries == 0
     ff.qp.backend.max_iterations = 1
+    _, _, _, forces, info = ff.compute(go1.q_stand, None, [True] * 4, base_wrench_extra=wrench)
+    assert not info.fallback and ff.qp.retries == 1  # the retry solved it, to the same forces
+    np.testing.assert_allclose(forces, exact, atol=1e-6 * ff.weight)
+    # proxqp's result is refined on its active set (exact whatever its iterations): the retry that fails here
+    # is a capped daqp in its place
+    assert ff.qp._retry is not None and ff.qp._retry.name == RETRY_BACKEND
+    ff.qp._retry = make_backend("daqp")
+    ff.qp._retry.max_iterations = 1
     tau, kp, _, forces, info = ff.compute(go1.q_stand, None, [True] * 4, base_wrench_extra=wrench)
-    assert info.status == "qp_failed" and info.fallback and not info.balanced
+    assert info.status == "qp_failed" and info.fallback and not info.balanced and ff.qp.retries == 2
     assert "QP failed" in info.message and "iteration limit" in info.message
     g = pin.computeGeneralizedGravity(go1.model, go1.model.createData(), go1.q_stand)
     np.testing.assert_allclose(tau, g[go1.idx_v])
@@ -291,6 +303,10 @@ def _support_margin(points: np.ndarray, c: np.ndarray) -> float:
     joints=st.lists(st.floats(-0.25, 0.25), min_size=12, max_size=12),
     rpy=st.tuples(st.floats(-0.3, 0.3), st.floats(-0.3, 0.3), st.floats(-math.pi, math.pi)),
 )
+# a stance on which daqp cycles (exit flag -2): the QP is solved again by proxqp (StanceForceQP.retries)
+@example(subset=(1, 2, 3), rpy=(-0.037109375, 0.0, 0.0),
+         joints=[0.0, 0.0, 0.0, 0.0546875, 0.25, 0.0, -0.134765625, -0.23790234419819578, 0.0, 0.0, 0.05859375,
+                 0.0937283639571001])
 def test_random_stances_on_flat_ground_satisfy_cones_and_balance(go1, ff, subset, joints, rpy):
     """≥ 3 stance feet, random joints and base attitude, flat ground: the forces are inside the cones
     (to 1e-6·m·g); when the centre of mass is over the support polygon (≥ 5 mm inside) vertical forces

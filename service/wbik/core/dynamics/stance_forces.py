@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import lapack
 
-from ..backends import make_backend
+from ..backends import Backend, make_backend
 from ..qp import QP, QPError
 from .friction_cone import pyramid_rows
 
@@ -44,6 +44,7 @@ from .friction_cone import pyramid_rows
 _Buffers = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
 DEFAULT_BACKEND = "daqp"  # dual active set: exact on its active constraints
+RETRY_BACKEND = "proxqp"  # proximal interior point: what solves a stance the backend gave up on
 
 
 @dataclass
@@ -93,11 +94,25 @@ class StanceForceQP:
         self._Gf = pyramid_rows(o.mu)
         self._cache: dict[int, _Buffers] = {}
         self.backend = make_backend(o.backend)   # one per QP object (backends keep workspaces)
+        self._retry: Backend | None = None       # made when the backend first fails
+        self.retries = 0                         # solves the retry backend did after the backend failed
 
     def _solve(self, P: np.ndarray, c: np.ndarray, G: np.ndarray,
                h: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> np.ndarray:
-        """min ½ xᵀPx + cᵀx s.t. G x ≤ h, lb ≤ x ≤ ub, by the core's backend (raises QPError)."""
-        return self.backend.solve(QP(P, c, None, None, lb, ub, G, h))
+        """min ½ xᵀPx + cᵀx s.t. G x ≤ h, lb ≤ x ≤ ub, by the core's backend; when an active-set backend
+        gives up (daqp cycles on some degenerate stances: the cones' rows and the box meet at one vertex),
+        once more by :data:`RETRY_BACKEND`, an interior-point method that does not cycle (``retries``
+        counts those calls). Raises QPError when that fails too."""
+        qp = QP(P, c, None, None, lb, ub, G, h)
+        try:
+            return self.backend.solve(qp)
+        except QPError:
+            if self.backend.name == RETRY_BACKEND:
+                raise
+            if self._retry is None:
+                self._retry = make_backend(RETRY_BACKEND)
+            self.retries += 1
+            return self._retry.solve(qp)
 
     def _buffers(self, k: int) -> _Buffers:
         hit = self._cache.get(k)
