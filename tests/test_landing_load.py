@@ -44,3 +44,17 @@ def test_reset_stands_every_foot_loaded_and_bad_ramps_are_refused():
     for bad in (-0.01, float("nan"), float("inf")):
         with pytest.raises(ValueError):
             LandingLoad(4, bad)
+
+
+def test_a_contact_that_never_comes_is_waited_for_only_max_wait():
+    """A sensor stuck at "no contact" (or a foot that lands very late): the load ramps in max_wait after the
+    planned touch-down all the same, so a stance is never left without its force."""
+    ld = LandingLoad(1, ramp=0.02, max_wait=0.06)
+    dt = 0.01
+    ld.update(dt, [False], [False])
+    shares = [float(ld.update(dt, [True], [False])[0]) for _ in range(10)]
+    np.testing.assert_allclose(shares, [0, 0, 0, 0, 0, 0, 0, 0.5, 1.0, 1.0], atol=1e-12)
+    ld.update(dt, [False], [False])  # the next swing: it waits again
+    assert ld.update(dt, [True], [False])[0] == 0.0
+    with pytest.raises(ValueError):
+        LandingLoad(4, 0.02, float("nan"))

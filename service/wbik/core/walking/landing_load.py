@@ -19,6 +19,9 @@ force:
 
 A contact lost again within the stance (a bounce) keeps λ: the first touch counts. Feet that stand from
 the start, and every foot when the measurements carry no contacts, have λ = 1 (the torques as planned).
+A foot whose contact has not come ``max_wait`` after its planned touch-down (0.06 s: late feet land
+26–40 ms late) is taken as touched then: a contact sensor stuck at "no contact" costs each stance
+that much of its load, never the whole stance.
 Bounding the late foot's force inside the distribution instead (the QP then puts the whole weight on
 the feet already down) was measured too: the drift went as well, but the forward trot rolled twice as
 much (0.077 rad rms at 0.5 m/s on the URDF's model) and the 10° slope lost 17 % of its speed.
@@ -35,12 +38,16 @@ import numpy as np
 class LandingLoad:
     """λ per foot (:attr:`share`, ``robot.feet`` order), updated once per closed-loop tick."""
 
-    def __init__(self, n_feet: int, ramp: float = 0.02):
+    def __init__(self, n_feet: int, ramp: float = 0.02, max_wait: float = 0.06):
         if not (math.isfinite(ramp) and ramp >= 0):
             raise ValueError(f"the landing ramp must be finite and ≥ 0, got {ramp!r}")
+        if not (math.isfinite(max_wait) and max_wait >= 0):
+            raise ValueError(f"the landing wait must be finite and ≥ 0, got {max_wait!r}")
         self.n_feet = n_feet
         self.ramp = float(ramp)
+        self.max_wait = float(max_wait)
         self.touched = np.full(n_feet, math.inf)  # s since each foot first touched; −1: not yet; ∞: from the start
+        self.waited = np.zeros(n_feet)             # s since the planned touch-down of a foot not yet touched
         self.share = np.ones(n_feet)
         self.partial = False                       # some foot has λ < 1 (a swinging one too: it may land this tick)
 
@@ -57,14 +64,15 @@ class LandingLoad:
         partial = False
         for i in range(self.n_feet):  # plain floats: four feet cost less than numpy's per-call overhead
             if not planned[i]:
-                t[i], share[i] = -1.0, 0.0
+                t[i], share[i], self.waited[i] = -1.0, 0.0, 0.0
                 partial = True
                 continue
             if measured is None:
                 share[i] = 1.0
                 continue
             if t[i] < 0.0:
-                if not measured[i]:
+                if not measured[i] and self.waited[i] < self.max_wait:
+                    self.waited[i] += dt
                     share[i] = 0.0
                     partial = True
                     continue
