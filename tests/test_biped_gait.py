@@ -290,7 +290,7 @@ def test_commands_outside_the_envelope_or_for_four_legs_are_refused():
     assert s.base_velocity[0] == pytest.approx(env.max_vx)
     assert "vx -0.20 to +0.40 m/s" in walking_envelope(robot) and "trot" in walking_envelope(load_robot("go1"))
     assert walking_envelope(load_robot("go1")).endswith("swing apex 0.08 m")
-    assert walking_envelope(load_robot("solo12")).endswith("swing apex 0.05 m")
+    assert walking_envelope(load_robot("anymal_c")).endswith("swing apex 0.06 m")
 
 
 def test_the_stream_gets_the_biped_controller_for_a_biped():

@@ -90,7 +90,11 @@ def test_a_second_service_refuses_then_takes_over_and_the_two_streams_never_over
             err = first.stderr.read()
             assert err.count("\n") == 1 and "wbik serve: error: wbik/go1 was taken over by another wbik service" in err
             assert "stopped streaming setpoints" in err
-            assert wait_until(lambda: sum(1 for _, k in setpoints.snapshot() if k < last_first_tick) > 500, 20.0)
+            # the second's own setpoints (its ticks start at 0), counted after the first's last one seen: counted
+            # over the whole snapshot, the first's older ticks met this at once and, on a loaded machine, the
+            # second had not streamed yet
+            assert wait_until(lambda: sum(1 for _, k in setpoints.snapshot()[since:] if k < last_first_tick // 2)
+                              > 500, 30.0), "the second service does not stream"
             got = setpoints.snapshot()[since:]
         finally:
             for p in (first, second, third):

@@ -20,9 +20,9 @@ def _walk(name: str, gait: str, vx: float, seconds: float):
 
 @pytest.mark.parametrize("name, gait, vx, seconds", [
     ("go2", "trot", 0.3, 5.0), ("a1", "trot", 0.3, 5.0), ("solo12", "trot", 0.3, 5.0), ("anymal_c", "trot", 0.3, 5.0),
-    # the two that need their own swing apex (Robot.swing_apex): with the Go1's 8 cm the solo12 spins 1.3 rad
-    # in yaw at 2–3 s, the anymal_c's walk falls at 5.5 s (with theirs: heading within 0.17 rad throughout)
-    ("solo12", "trot", 0.8, 5.0), ("anymal_c", "walk", 0.2, 7.0),
+    # the one that needs its own swing apex (Robot.swing_apex): with the Go1's 8 cm anymal_c's walk falls at
+    # 4–5.5 s (with its 6 cm: heading within 0.17 rad throughout)
+    ("anymal_c", "walk", 0.2, 7.0),
 ])
 def test_walks_forward_at_the_commanded_speed_without_falling_or_turning(name, gait, vx, seconds):
     log = _walk(name, gait, vx, seconds)

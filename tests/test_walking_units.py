@@ -439,11 +439,11 @@ def test_the_swing_apex_is_the_option_else_the_robots_own_else_the_default():
     from wbik.core.walking import WalkingOptions
     from wbik.core.walking.controller import DEFAULT_APEX_HEIGHT
 
-    go1, solo = load_robot("go1"), load_robot("solo12")
-    assert go1.swing_apex is None and solo.swing_apex == 0.05 and load_robot("anymal_c").swing_apex == 0.06
+    go1, solo = load_robot("go1"), load_robot("anymal_c")
+    assert go1.swing_apex is None and solo.swing_apex == 0.06
     assert WalkingController(go1).apex_height == DEFAULT_APEX_HEIGHT == 0.08
     ctl = WalkingController(solo)
-    assert ctl.apex_height == 0.05
+    assert ctl.apex_height == 0.06
     ctl.options.apex_height = 0.07  # the option wins, changed in place: the next lift-off uses it
     assert ctl.apex_height == 0.07
     zmax, z0 = 0.0, ctl.feet_targets[:, 2].min()

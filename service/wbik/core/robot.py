@@ -70,7 +70,6 @@ SPECS: dict[str, RobotSpec] = {
         "solo_description/robots/solo12.urdf",
         ("FL_FOOT", "FR_FOOT", "HL_FOOT", "HR_FOOT"),
         (("*_HAA", 0.0), ("F?_HFE", 0.8), ("F?_KFE", -1.6), ("H?_HFE", -0.8), ("H?_KFE", 1.6)),
-        swing_apex=0.05,  # 8 cm: the trot at 0.8 m/s spins 1.3 rad in yaw, 23 % slow (bench_quadrupeds.py)
     ),
     "anymal_c": RobotSpec(
         "anymal_c",

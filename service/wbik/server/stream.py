@@ -98,7 +98,7 @@ class StreamOptions:
     gait: str = "trot"          # walking gait used when a command moves the base
     terrain: str = "flat"       # see wbik.core.walking.terrain_from_spec
     # swing clearance (m) above the higher end of a step / the ground on the way; None: the robot's own
-    # (solo12 0.05, anymal_c 0.06), else 0.08 (WalkingOptions.apex_height)
+    # (anymal_c 0.06), else 0.08 (WalkingOptions.apex_height)
     apex_height: float | None = WalkingOptions.apex_height
     stride_duration: float | None = None  # seconds per stride; None: the gait's own (trot 0.5, walk 0.8, ...)
     idle_rate: float = 5.0      # ticks per second while idle (no subscriber, no command, at rest); 0: never idle

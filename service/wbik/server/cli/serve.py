@@ -194,8 +194,8 @@ def stream_args(p: argparse.ArgumentParser) -> None:
                    help="seconds without a base command before decelerating and standing (default 0.5)")
     g.add_argument("--gait", default="trot", help="walking gait: trot, walk, pace, bound (default trot)")
     g.add_argument("--apex", type=float, default=None,
-                   help="swing apex above the higher end of a step (m; default: the robot's own, 0.05 for solo12 and "
-                        "anymal_c, else 0.08)")
+                   help="swing apex above the higher end of a step (m; default: the robot's own, 0.06 for anymal_c, "
+                        "else 0.08)")
     g.add_argument("--stride", type=float, default=None, help="stride duration (s; default: the gait's own, trot 0.5)")
     g.add_argument("--measurement-timeout", type=float, default=0.05, metavar="S",
                    help="a measurement on wbik/<ns>/measured older than this is stale: the loop runs open until a "
