@@ -102,7 +102,7 @@ class Feedback:
             self._estimator_options = replace(o.estimator, foot_radius=robot.foot_radius)
         self.estimator = BaseEstimator(robot, self._estimator_options)
         self.feedforward = Feedforward(robot, o.forces)
-        self.landing = LandingLoad(len(robot.feet), o.landing_ramp or 0.0) if o.landing_ramp is not None else None
+        self.landing = LandingLoad(len(robot.feet), o.landing_ramp) if o.landing_ramp is not None else None
         self.height_correction = 0.0
         self.attitude_correction = np.zeros(2)  # roll, pitch
         self.estimate: BaseEstimate | None = None  # at the tick (propagated)
