@@ -14,7 +14,9 @@ lateral push while trotting at 0.3 m/s, on both models, degraded link.
 Targets (the bench exits non-zero when one is missed): velocity within 10 % (URDF model) / 15 %
 (Menagerie's), no fall, in every scenario and link; standing attitude within 0.02 rad and trunk height
 within 5 mm of the plan, swing apex within 10 mm of the planned 80 mm, on both models (trot 0.5 m/s,
-degraded link); sideways drift at vy 0.2 below 5 cm per 5 m on Menagerie's model; the push survived.
+degraded link); sideways drift at vy 0.2 below 5 cm per 5 m on Menagerie's model, across the line the
+walk started on (the heading the robot stood in before it: the lockstep rows' rule), with the trunk's mean
+heading within 1° of that start heading; the push survived.
 The lockstep in-process rows of bench_physics.py are the deterministic reference.
 """
 
@@ -57,6 +59,7 @@ DRIFT_PER_5M = 0.05
 STAND_ATTITUDE = 0.02
 STAND_HEIGHT = 0.005
 APEX_TOL = 0.010
+HEADING_TOL = math.radians(1.0)  # the trunk's mean yaw from its start heading, walking straight
 
 
 def _wbik(*args: str) -> list[str]:
@@ -170,8 +173,11 @@ def run_one(model: str, link: str, gait: str, cmd: tuple[float, float, float], w
     if out["fell"] is None and span > 1.0:
         v = seg.velocity_heading(span)
         k = int(np.argmax(np.abs(cmd)))
+        straight = bool(cmd[0] or cmd[1]) and not cmd[2]
+        h0 = tr.heading_at(t0)  # standing, before the walk: the line it was told to walk along
         out.update(achieved=v.tolist(), error=float((v[k] - cmd[k]) / cmd[k]),
-                   drift=seg.lateral_drift(cmd[:2], span) if (cmd[0] or cmd[1]) and not cmd[2] else math.nan,
+                   drift=seg.lateral_drift(cmd[:2], span, heading=h0) if straight else math.nan,
+                   heading_error=seg.heading_error(h0, span) if straight else math.nan,
                    attitude_rms=seg.attitude(span)[0], height=seg.trunk_height(span),
                    apex=float(np.median(seg.swing_apexes())) if len(seg.swing_apexes()) else math.nan)
         stand = tr.between(float(tr.t[-1]) - 1.0, float(tr.t[-1]))
@@ -226,11 +232,15 @@ def run(args) -> list[dict]:
                          f"{100 * r['missed']:.2f} %", "value": r["attitude_rms"], "unit": "rad"})
             if not math.isnan(r["drift"]):
                 judged = model == "menagerie" and name == "trot vy 0.2"
-                row = {"section": "physics-wire", "metric": f"{label}: sideways drift per 5 m", "value": r["drift"],
-                       "unit": "m"}
+                row = {"section": "physics-wire", "metric": f"{label}: sideways drift per 5 m, across the line it "
+                       "started on", "value": r["drift"], "unit": "m"}
+                turn = {"section": "physics-wire", "metric": f"{label}: heading held, mean yaw minus the heading it "
+                        "started in", "value": math.degrees(r["heading_error"]), "unit": "°"}
                 if judged:
                     row.update(target=f"< {DRIFT_PER_5M:g} m", passed=bool(r["drift"] < DRIFT_PER_5M))
-                rows.append(row)
+                    turn.update(target=f"within {math.degrees(HEADING_TOL):g}°",
+                                passed=bool(abs(r["heading_error"]) <= HEADING_TOL))
+                rows += [row, turn]
             if name == "trot vx 0.5" and link == "degraded":
                 stand_err = r["stand_height"] - plan_h
                 rows.append({"section": "physics-wire", "metric": f"{label}: standing after the stop, largest "

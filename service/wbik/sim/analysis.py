@@ -4,7 +4,9 @@ A :class:`Trace` holds the truth tick by tick (from a :class:`~wbik.sim.lockstep
 ``wbik sim --record`` file) and computes, over the last ``last`` seconds:
 
 * :meth:`Trace.velocity_heading`: the mean (vx, vy, ωz) in the heading frame;
-* :meth:`Trace.lateral_drift`: the sideways drift per ``per`` metres travelled along the command;
+* :meth:`Trace.lateral_drift`: the sideways drift per ``per`` metres travelled along the command, across
+  the line the walk started on (:meth:`Trace.heading_at`), and :meth:`Trace.heading_error`, the trunk's
+  turn from that heading;
 * :meth:`Trace.trunk_height`: the trunk above its feet (base z − the mean height of the foot
   centres in contact): what the controller's height command sets, whatever the ground's softness
   (Menagerie's Go1 sinks 17 mm into its soft contact);
@@ -66,21 +68,39 @@ class Trace:
         return np.array([(c * v[:, 0] + s * v[:, 1]).mean(), (-s * v[:, 0] + c * v[:, 1]).mean(),
                          self.yaw_rate[w].mean()])
 
-    def lateral_drift(self, command_xy: tuple[float, float], last: float = 5.0, per: float = 5.0) -> float:
+    def heading_at(self, start: float, span: float = 0.25) -> float:
+        """The heading (yaw, rad) before ``start``: the circular mean over the ``span`` seconds before it
+        (the first sample when the trace starts then): the heading a walk starting then was told to keep."""
+        w = (self.t >= start - span - 1e-9) & (self.t < start - 1e-9)
+        yaw = self.rpy[w, 2] if w.any() else self.rpy[:1, 2]
+        return float(np.angle(np.exp(1j * yaw).mean()))
+
+    def lateral_drift(self, command_xy: tuple[float, float], last: float = 5.0, per: float = 5.0,
+                      heading: float | None = None) -> float:
         """Sideways drift (m) per ``per`` metres travelled over the last ``last`` seconds: the net
-        displacement across the commanded direction (taken in the start heading), scaled to ``per`` metres
-        along it. NaN when the command does not translate the base."""
+        displacement of the base across the commanded line, scaled to ``per`` metres along it. The line
+        is the command's direction in the frame of ``heading``, the heading the walk started in
+        (:meth:`heading_at` the start; None: the window's mean heading). The path is judged, not the
+        trunk's yaw (see :meth:`heading_error`): one sample of a trotting trunk's yaw rocks by ±0.5°,
+        ±4 cm per 5 m. NaN when the command does not translate the base."""
         n = math.hypot(*command_xy)
         if n < 1e-6:
             return math.nan
-        yaw0 = float(self.rpy[0, 2])
-        c, s = math.cos(yaw0), math.sin(yaw0)
+        w = self.window(last)
+        psi = float(np.angle(np.exp(1j * self.rpy[w, 2]).mean())) if heading is None else float(heading)
+        c, s = math.cos(psi), math.sin(psi)
         u = np.array([c * command_xy[0] - s * command_xy[1], s * command_xy[0] + c * command_xy[1]]) / n
-        p = self.position[self.window(last)][:, :2]
+        p = self.position[w][:, :2]
         d = p[-1] - p[0]
         along = float(d @ u)
         across = float(abs(-u[1] * d[0] + u[0] * d[1]))
         return across * per / along if along > 1e-3 else math.inf
+
+    def heading_error(self, heading: float, last: float = 5.0) -> float:
+        """The mean yaw over the last ``last`` seconds minus ``heading`` (rad, wrapped): how far the trunk
+        turned from the heading a walk without turning was told to keep."""
+        yaw = self.rpy[self.window(last), 2]
+        return float(np.angle(np.exp(1j * (yaw - heading)).mean()))
 
     def trunk_height(self, last: float = 1.0) -> float:
         """Mean height of the base above the centres of the feet in contact (m), over the last ``last`` s."""

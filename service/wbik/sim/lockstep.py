@@ -76,11 +76,23 @@ class LockstepLog:
         """Mean achieved (vx, vy, wz) in the heading frame over the last ``last`` seconds."""
         return self.trace().velocity_heading(last)
 
+    def walk_start(self) -> float:
+        """When the first command that moves the base came (s; the log's start if there is none)."""
+        moving = np.flatnonzero(np.any(np.array(self.command) != 0.0, axis=1))
+        return float(self.t[moving[0]] if len(moving) else self.t[0])
+
     def lateral_drift(self, last: float = 5.0, per: float = 5.0) -> float:
         """Sideways drift (m) per ``per`` metres travelled over the last ``last`` seconds, across the
-        mean commanded direction of that window (:meth:`Trace.lateral_drift`)."""
+        mean commanded direction of that window, taken in the heading the walk started in
+        (:meth:`Trace.lateral_drift`)."""
         cmd = np.array(self.command)[self.window(last)].mean(axis=0)[:2]
-        return self.trace().lateral_drift((float(cmd[0]), float(cmd[1])), last, per)
+        tr = self.trace()
+        return tr.lateral_drift((float(cmd[0]), float(cmd[1])), last, per, heading=tr.heading_at(self.walk_start()))
+
+    def heading_error(self, last: float = 5.0) -> float:
+        """The trunk's mean yaw over the last ``last`` seconds minus the heading the walk started in (rad)."""
+        tr = self.trace()
+        return tr.heading_error(tr.heading_at(self.walk_start()), last)
 
     def plan_offset(self) -> np.ndarray:
         """|truth − plan| in the plane (m) at every tick."""
