@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -59,6 +60,7 @@ DRIFT_PER_5M = 0.05
 STAND_ATTITUDE = 0.02
 STAND_HEIGHT = 0.005
 APEX_TOL = 0.010
+SIM_RATE = 500.0      # wbik sim's loop (Hz): its periods
 HEADING_TOL = math.radians(1.0)  # the trunk's mean yaw from its start heading, walking straight
 
 
@@ -160,11 +162,15 @@ def run_one(model: str, link: str, gait: str, cmd: tuple[float, float, float], w
     if walk.returncode not in (0, 1):
         raise RuntimeError(f"wbik walk failed ({walk.returncode}): {walk.stdout}{walk.stderr}")
     tr = Trace.load(record)
+    overrun = re.search(r"(\d+) periods overrun", sim.stdout.read() if sim.stdout else "")
     ms = last.measurement
     out = {"fell": tr.fell_at(), "fallen_reported": states.fallen,
            "fresh": ms.fused_ticks / max(1, ms.fused_ticks + ms.propagated_ticks),
            "repeated": ms.repeated, "out_of_order": ms.out_of_order, "lost": ms.lost, "stale": ms.stale,
-           "missed": last.timing.missed_total / max(1, last.timing.missed_total + last.timing.ticks_total)}
+           "missed": last.timing.missed_total / max(1, last.timing.missed_total + last.timing.ticks_total),
+           # the robot's own loop late (a busy machine): its physics ran on with the last command, unmeasured
+           "sim_overrun": (int(overrun.group(1)) / max(1.0, float(tr.t[-1] - tr.t[0]) * SIM_RATE)
+                           if overrun else math.nan)}
     speed = np.linalg.norm(tr.velocity[:, :2], axis=1) + 0.2 * np.abs(tr.yaw_rate)
     moving = np.flatnonzero(speed > 0.05)
     t0 = float(tr.t[moving[0]]) if len(moving) else float(tr.t[0])
@@ -229,7 +235,8 @@ def run(args) -> list[dict]:
             rows.append({"section": "physics-wire", "metric": f"{label}: attitude rms walking, trunk above its feet "
                          f"{1e3 * (r['height'] - plan_h):+.1f} mm, swing apex {1e3 * r['apex']:.0f} mm, ticks fusing "
                          f"a fresh measurement {100 * r['fresh']:.0f} %, stale {r['stale']}, missed ticks "
-                         f"{100 * r['missed']:.2f} %", "value": r["attitude_rms"], "unit": "rad"})
+                         f"{100 * r['missed']:.2f} %, robot loop's periods overrun {100 * r['sim_overrun']:.2f} %",
+                         "value": r["attitude_rms"], "unit": "rad"})
             if not math.isnan(r["drift"]):
                 judged = model == "menagerie" and name == "trot vy 0.2"
                 row = {"section": "physics-wire", "metric": f"{label}: sideways drift per 5 m, across the line it "

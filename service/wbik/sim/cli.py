@@ -275,5 +275,6 @@ def cmd_sim(args) -> int:
     p, rpy = t.base_position, t.rpy
     print(f"wbik sim: stopped at t = {sim.time:.3f} s, base ({p[0]:+.3f}, {p[1]:+.3f}, {p[2]:.3f}) m, roll "
           f"{rpy[0]:+.2f} pitch {rpy[1]:+.2f} yaw {rpy[2]:+.2f} rad; {s.setpoints} setpoints applied, {s.rejected} "
-          f"rejected, {s.published} measurements", flush=True)
+          f"rejected, {s.published} measurements, {s.overruns} periods overrun (late loop: the motors held their "
+          "command)", flush=True)
     return Exit.NOT_MET if node.failed.is_set() else Exit.OK
