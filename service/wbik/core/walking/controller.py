@@ -37,6 +37,7 @@ from .base_command import BaseCommand, BaseIntegrator, BaseLimits, BaseState
 from .feedback import Feedback, FeedbackOptions
 from .footholds import FootholdOptions, foothold
 from .gait import GaitScheduler, command_scale, gait_named
+from .plan_history import PlanHistory
 from .swing import SwingTrajectory
 from .terrain import FlatTerrain, RaisedTerrain, Terrain
 from .tracking import StepInfo, TrackingIK, TrackingOptions
@@ -196,6 +197,7 @@ class WalkingController:
         self._fused_at = -math.inf     # controller time the newest fused measurement was first handed
         self._fused_now = False        # this tick fused a new measurement
         self._anchored_now = False     # this tick anchored the plan on the robot
+        self._plan_history = PlanHistory()  # the gait schedule of the last ticks: the plan at a measurement's instant
         self._apex_boost = np.zeros(self.n_feet)           # per foot, added to the apex (apex_learning)
         self._swing_peak = np.full(self.n_feet, -math.inf)  # each swing's highest point so far, measured (base frame)
         self._swing_plan_peak = np.full(self.n_feet, -math.inf)  # and planned
@@ -343,6 +345,7 @@ class WalkingController:
         # 3-4. gait events, footholds, swings
         ev = self.scheduler.step(dt)
         g = self.scheduler.gait
+        self._plan_history.record(self.time, g, self.scheduler.leg_phases(), self.scheduler.contacts)
         if est is not None and any(sw is not None for sw in self.swings):
             # each swing's highest point under the base, planned and measured: the leg's own lag, whatever
             # the body's rocking (a world height would count the body's roll as the leg's)
@@ -442,7 +445,10 @@ class WalkingController:
             age = self.time - self._fused_at
         if anchor:  # the estimate starts where the plan is (the robot's absolute position is not observable)
             fb.reset(initial_xy=(self.base.state.x, self.base.state.y))
-        est = fb.estimate_base(measurement, dt, sch.gait, sch.leg_phases(), sch.contacts, self.terrain, age)
+        # the measurement is judged against the plan of its own instant, not the tick's (plan_history.py)
+        then = self._plan_history.at(self.time - age)
+        est = fb.estimate_base(measurement, dt, sch.gait, sch.leg_phases(), sch.contacts, self.terrain, age,
+                               plan_at_measurement=then)
         self._measured_at = self.time
         self._was_closed = True
         if anchor:

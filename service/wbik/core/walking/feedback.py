@@ -41,6 +41,7 @@ from ..robot import Robot
 from .base_command import BaseState
 from .gait import Gait
 from .landing_load import LandingLoad
+from .plan_history import PlannedContacts
 from .terrain import Terrain
 
 
@@ -124,17 +125,25 @@ class Feedback:
             self.landing.reset()
 
     def estimate_base(self, measurement: Measurement, dt: float, gait: Gait | str, leg_phases: Sequence[float],
-                      contacts: Sequence[bool], terrain: Terrain | None, age: float = 0.0) -> BaseEstimate:
+                      contacts: Sequence[bool], terrain: Terrain | None, age: float = 0.0,
+                      plan_at_measurement: PlannedContacts | None = None) -> BaseEstimate:
         """The base at this tick: ``measurement`` fused when it is newer than the last one fused (a
         repeat is not fused twice), then propagated by ``age``, the time from the measurement's
-        instant to the tick (its latency; on repeats, how long it has been the newest)."""
+        instant to the tick (its latency; on repeats, how long it has been the newest).
+
+        ``gait``, ``leg_phases`` and ``contacts`` are the plan's at the tick; what compares the plan with
+        the measurement (the estimator's stance weights, the landing load's "has it touched since it was
+        planned down") takes the plan's at the measurement's instant when ``plan_at_measurement`` gives it
+        (:mod:`.plan_history`)."""
+        p = plan_at_measurement
+        g, phases, planned = (gait, leg_phases, contacts) if p is None else (p.gait, p.leg_phases, p.contacts)
         if self.fused is None or measurement.time > self.fused.time:
-            progress = planned_progress(gait, leg_phases, contacts)
-            self.fused = self.estimator.update(measurement, dt, contacts, progress, terrain)
+            progress = planned_progress(g, phases, planned)
+            self.fused = self.estimator.update(measurement, dt, planned, progress, terrain)
             self.measurement = measurement
         self.age = max(0.0, float(age))
         if self.landing is not None:
-            self.landing.update(dt, contacts, self.measurement.contacts if self.measurement is not None else None)
+            self.landing.update(dt, planned, self.measurement.contacts if self.measurement is not None else None)
         self.estimate = self.fused.propagated(self.age)
         return self.estimate
 

@@ -1,0 +1,77 @@
+"""The plan at a measurement's own instant (wbik.core.walking.plan_history) and what it buys a late loop."""
+
+from __future__ import annotations
+
+import collections
+
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from wbik.core.walking.gait import gait_named
+from wbik.core.walking.plan_history import PlanHistory
+
+TROT = gait_named("trot")
+
+
+@settings(max_examples=80, deadline=None)
+@given(n=st.integers(1, 300), dt=st.sampled_from([0.001, 0.002, 0.004]), back=st.floats(-0.01, 0.4))
+def test_at_gives_the_nearest_recorded_tick_kept(n, dt, back):
+    h = PlanHistory(span=0.25)
+    for k in range(1, n + 1):
+        h.record(k * dt, TROT, [0.1 * k % 1.0] * 4, [k % 2 == 0] * 4)
+    times = [k * dt for k in range(1, n + 1) if not k * dt < n * dt - 0.25]  # the class's own rule
+    assert len(h) == len(times)  # older than the span is let go
+    want = n * dt - back
+    got = h.at(want)
+    assert got is not None
+    assert abs(got.time - want) == pytest.approx(min(abs(t - want) for t in times), abs=1e-12)
+    assert got.contacts == tuple([round(got.time / dt) % 2 == 0] * 4)
+
+
+def test_empty_and_backward():
+    h = PlanHistory()
+    assert h.at(1.0) is None
+    h.record(1.0, TROT, [0.0] * 4, [True] * 4)
+    with pytest.raises(ValueError, match="goes forward"):
+        h.record(0.5, TROT, [0.0] * 4, [True] * 4)
+    with pytest.raises(ValueError, match="positive"):
+        PlanHistory(span=0.0)
+
+
+def _late_loop(delay_ticks: int, use_history: bool) -> float:
+    """Menagerie's Go1 trotting sideways at 0.3 m/s, each measurement reaching the controller
+    ``delay_ticks`` ticks after it was taken (its age given exactly), each setpoint applied a tick
+    late: the achieved sideways speed over the last 7 s of 10."""
+    from test_closed_loop import _sim
+    from wbik.core import load_robot
+    from wbik.core.walking import BaseCommand, WalkingController
+
+    sim = _sim("menagerie")
+    ctl = WalkingController(load_robot("go1"))
+    if not use_history:
+        ctl._plan_history.at = lambda t: None  # the plan at the tick, as before plan_history.py
+    sim.reset(ctl.q.copy())
+    inbox = collections.deque([sim.measure()] * (delay_ticks + 1), maxlen=delay_ticks + 1)
+    pending = None
+    y = []
+    for _ in range(5000):
+        s = ctl.tick(0.002, BaseCommand(vy=0.3, gait="trot"), inbox[0], 0.002 * delay_ticks)
+        if pending is not None:
+            sim.command(pending)
+        pending = s.motor
+        sim.step(0.002)
+        inbox.append(sim.measure())
+        t = sim.truth()
+        assert t.rpy[0] ** 2 + t.rpy[1] ** 2 < 0.5, f"fell at {t.time:.2f} s"
+        y.append(t.base_position[1])
+    return float((y[-1] - y[-3500]) / 7.0)
+
+
+def test_a_late_measurement_is_judged_by_the_plan_of_its_instant():
+    """10 ms late, the estimator judged each foot by the plan of the tick: a foot planned down in the last
+    10 ms counted as a stance anchor while the measurement still showed it in the air, and the landing
+    load asked for a touch the measurement could not have seen yet. Menagerie's Go1 trotting sideways at
+    0.3 m/s made 0.231 m/s; judged by the plan of the measurement's instant, 0.280."""
+    with_history = _late_loop(5, True)
+    assert abs(with_history - 0.3) <= 0.1 * 0.3, f"{with_history:.3f} m/s for 0.3"
+    assert with_history - _late_loop(5, False) > 0.03
