@@ -86,6 +86,8 @@ def test_mistakes_in_flags_and_files_are_exit_2_in_one_line(tmp_path):
         "serve-bad-terrain": (["serve", "--terrain", "lava:3", "--no-log"], "lava"),
         "serve-bad-walk-rate": (["serve", "--log-walk-visual-rate", "-1", "--no-log"], "--log-walk-visual-rate must"),
         "serve-bad-visual-rate": (["serve", "--log-visual-rate", "nan", "--no-log"], "--log-visual-rate must"),
+        "serve-bad-measurement-latency": (["serve", "--measurement-latency", "0.05", "--no-log"],
+                                          "measurement latency must be >= 0 s and below the measurement timeout"),
         # values the log's writer would refuse in its own process (a traceback there, a service without a log)
         "serve-bad-flush": (["serve", "--log-flush", "0"], "--log-flush must be a time in seconds > 0, got 0.0"),
         "serve-bad-rotation": (["serve", "--log-max-duration", "-5"],

@@ -75,3 +75,27 @@ def test_a_late_measurement_is_judged_by_the_plan_of_its_instant():
     with_history = _late_loop(5, True)
     assert abs(with_history - 0.3) <= 0.1 * 0.3, f"{with_history:.3f} m/s for 0.3"
     assert with_history - _late_loop(5, False) > 0.03
+
+
+@pytest.mark.parametrize("told", [False, True])
+def test_a_latency_the_robots_clock_cannot_show_can_be_told(told):
+    """The robot's clock shows how much later than the fastest a measurement came, not the least latency
+    they all share. Menagerie's Go1 trotting sideways at 0.3 m/s with measurements 10 ± 2 ms late and
+    20 % repeated made 0.208 m/s; told the 8 ms floor (``wbik serve --measurement-latency 0.008``), the
+    estimate is propagated over it and it makes 0.287."""
+    from test_closed_loop import _sim
+    from wbik.core import load_robot
+    from wbik.core.walking import BaseCommand, WalkingController
+    from wbik.sim.link import LinkOptions
+    from wbik.sim.lockstep import Lockstep
+
+    run = Lockstep(WalkingController(load_robot("go1")), _sim("menagerie"),
+                   link=LinkOptions(latency=0.010, jitter=0.002, repeat=0.2),
+                   measurement_latency=0.008 if told else 0.0)
+    log = run.run(6.0, BaseCommand(vy=0.3, gait="trot"))
+    assert not log.fell
+    vy = log.velocity_heading(3.0)[1]
+    if told:
+        assert abs(vy - 0.3) <= 0.05 * 0.3, f"{vy:.3f} m/s for 0.3"
+    else:  # what it costs not to know it (if this passes, the floor no longer matters: say so in the docs)
+        assert vy < 0.9 * 0.3, f"{vy:.3f} m/s for 0.3"

@@ -104,6 +104,10 @@ class StreamOptions:
     idle_rate: float = 5.0      # ticks per second while idle (no subscriber, no command, at rest); 0: never idle
     # s from a measurement's instant: an older newest one is stale (the loop stands, open, until a fresh one)
     measurement_timeout: float = 0.05
+    # s: the least time a measurement takes from the robot's sampling to the service (its transport and
+    # driver), which the robot's clock cannot show; added to every measurement's age, so the estimate is
+    # propagated over it and the plan of the measurement's instant is found (0: not known)
+    measurement_latency: float = 0.0
     # s: measurements back within this of stopping continue the estimate; after a longer gap (or the first
     # time) the plan is anchored again on the robot where it stands
     estimate_hold: float = 0.5
@@ -124,6 +128,9 @@ class StreamOptions:
             raise ValueError(f"idle rate must be 0 (never idle) or in [0.1, rate] Hz, got {self.idle_rate!r}")
         if not (math.isfinite(self.measurement_timeout) and self.measurement_timeout > 0):
             raise ValueError(f"measurement timeout must be positive, got {self.measurement_timeout!r}")
+        if not (math.isfinite(self.measurement_latency) and 0.0 <= self.measurement_latency < self.measurement_timeout):
+            raise ValueError("measurement latency must be >= 0 s and below the measurement timeout "
+                             f"({self.measurement_timeout:g} s), got {self.measurement_latency!r}")
         if not (math.isfinite(self.estimate_hold) and self.estimate_hold >= 0):
             raise ValueError(f"estimate hold must be >= 0 s, got {self.estimate_hold!r}")
 
@@ -261,7 +268,8 @@ class StreamService:
         self.key_alive = keyexprs.alive_stream(ns, instance) if instance else None
         self.key_measured = keyexprs.measured(ns)
         self._decoder = MeasurementDecoder(robot.joint_names, robot.feet)
-        self._intake = MeasurementIntake()     # the newest measurement and the robot's clock (under _lock)
+        # the newest measurement and the robot's clock (under _lock)
+        self._intake = MeasurementIntake(latency_floor=self.options.measurement_latency)
         self.controller.feedback.options.estimate_hold = self.options.estimate_hold
         self.measurement_rejected = 0
         self.measurement_stale = 0

@@ -109,9 +109,10 @@ class LockstepLog:
 class Lockstep:
     def __init__(self, controller: WalkingController, sim: Simulation, *, rate: float = 500.0, closed_loop: bool = True,
                  motors: str = "pd", link: LinkOptions | None = None, measurement_timeout: float = 0.05,
-                 place: bool = True):
+                 measurement_latency: float = 0.0, place: bool = True):
         """``place``: set the simulated robot down in the controller's configuration (False: leave the
-        simulation as it is, e.g. a robot standing elsewhere than the plan)."""
+        simulation as it is, e.g. a robot standing elsewhere than the plan). ``measurement_timeout`` and
+        ``measurement_latency`` as ``wbik serve``'s (:class:`~wbik.server.stream.StreamOptions`)."""
         if motors not in ("pd", "position"):
             raise ValueError(f"motors must be 'pd' or 'position', got {motors!r}")
         self.controller, self.sim = controller, sim
@@ -120,7 +121,7 @@ class Lockstep:
         self.motors = motors
         self.link: MeasurementLink[tuple[int, Measurement]] | None = MeasurementLink(link) if link is not None else None
         self._sequence = 0
-        self.intake = MeasurementIntake()
+        self.intake = MeasurementIntake(latency_floor=measurement_latency)
         self.measurement_timeout = measurement_timeout
         if place:
             sim.reset(self._start_configuration())

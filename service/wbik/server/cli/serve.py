@@ -200,6 +200,9 @@ def stream_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--measurement-timeout", type=float, default=0.05, metavar="S",
                    help="a measurement on wbik/<ns>/measured older than this is stale: the loop runs open until a "
                         "fresh one (default 0.05)")
+    g.add_argument("--measurement-latency", type=float, default=0.0, metavar="S",
+                   help="the least time a measurement takes from the robot's sampling to the service, if known "
+                        "(its clock cannot show it): the estimate is propagated over it too (default 0)")
     g.add_argument("--idle-rate", type=float, default=5.0, metavar="HZ",
                    help="ticks per second while nobody subscribes to joints/state and no command is in force (default "
                         "5; 0: always the full rate)")
@@ -221,7 +224,8 @@ def stream_options(args) -> dict[str, Any]:
     terrain_from_spec(args.terrain)  # fail early on a bad spec
     opts = StreamOptions(rate=args.rate, cmd_timeout=args.cmd_timeout, gait=args.gait, terrain=args.terrain,
                          apex_height=args.apex, stride_duration=args.stride, idle_rate=args.idle_rate,
-                         measurement_timeout=args.measurement_timeout, lockstep=args.lockstep)
+                         measurement_timeout=args.measurement_timeout, measurement_latency=args.measurement_latency,
+                         lockstep=args.lockstep)
     opts.validate()
     return {"stream": opts}
 
