@@ -8,8 +8,9 @@ With the estimate (p, R, v, ω) and the plan (p*, R*, v*, ω*), all world axes:
 each clamped to a norm bound, and passed to :meth:`Feedforward.compute` as ``base_acceleration``
 (the contacts then push m·a and I_G·α on top of the weight). The defaults are critically damped
 second-order responses: height and attitude at ω_n = 10 rad/s (K_p = ω_n², K_d = 2ω_n), horizontal
-velocity at 5 s⁻¹; horizontal position is not corrected (the plan is re-anchored to the estimate
-instead), nor yaw (the IMU's yaw drifts; the heading is the plan's business).
+velocity at 2.5 s⁻¹, soft enough not to push against the trunk's sway within a stride a loop's delay
+too late (docs/walking-in-physics.md); horizontal position is not corrected (the plan is re-anchored to
+the estimate instead), nor yaw (the IMU's yaw drifts; the heading is the plan's business).
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ class BaseFeedbackGains:
     kp_height: float = 100.0      # s⁻²
     kd_height: float = 20.0       # s⁻¹
     kp_xy: float = 0.0            # s⁻²
-    kv_xy: float = 5.0            # s⁻¹
+    kv_xy: float = 2.5            # s⁻¹
     kp_attitude: float = 100.0    # s⁻²
     kd_attitude: float = 20.0     # s⁻¹
     yaw: bool = False             # correct the heading too

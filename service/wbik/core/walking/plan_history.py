@@ -5,9 +5,9 @@ latency: the network, the robot's driver, the loop's period). The estimator weig
 kinematics by whether the plan has it down and how far into its stance it is; taken from the plan
 at the tick, a foot that touched down or lifted off in the last ``age`` seconds is judged by the
 wrong phase — the filter anchors on a foot the measurement still shows in the air, or lets go of
-one it still shows loaded. At 10 ms of latency on Menagerie's Go1 trotting sideways at 0.3 m/s
-that cost a fifth of the speed. :class:`PlanHistory` keeps the schedule of the last ``span``
-seconds, tick by tick, so the estimator gets the plan of the measurement's instant.
+one it still shows loaded (measured: tests/test_late_measurements.py). :class:`PlanHistory` keeps
+the schedule of the last ``span`` seconds, tick by tick, so the estimator gets the plan of the
+measurement's instant.
 """
 
 from __future__ import annotations

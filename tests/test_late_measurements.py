@@ -1,9 +1,11 @@
-"""The plan at a measurement's own instant (wbik.core.walking.plan_history) and what it buys a late loop."""
+"""A closed loop whose measurements come late: the plan at a measurement's own instant
+(wbik.core.walking.plan_history), a latency told, the base's velocity feedback."""
 
 from __future__ import annotations
 
 import collections
 
+import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
@@ -38,27 +40,33 @@ def test_empty_and_backward():
         PlanHistory(span=0.0)
 
 
-def _late_loop(delay_ticks: int, use_history: bool) -> float:
+def _late_loop(delay_ticks: int, use_history: bool = True, setpoint_delay: int = 1, repeat: float = 0.0,
+               kv_xy: float | None = None) -> float:
     """Menagerie's Go1 trotting sideways at 0.3 m/s, each measurement reaching the controller
-    ``delay_ticks`` ticks after it was taken (its age given exactly), each setpoint applied a tick
-    late: the achieved sideways speed over the last 7 s of 10."""
+    ``delay_ticks`` ticks after it was taken (its age given exactly; a share ``repeat`` of the ticks
+    get the previous one again), each setpoint applied ``setpoint_delay`` ticks late: the achieved
+    sideways speed over the last 7 s of 10."""
     from test_closed_loop import _sim
     from wbik.core import load_robot
     from wbik.core.walking import BaseCommand, WalkingController
 
     sim = _sim("menagerie")
     ctl = WalkingController(load_robot("go1"))
+    if kv_xy is not None:
+        ctl.feedback.options.base_gains.kv_xy = kv_xy
     if not use_history:
         ctl._plan_history.at = lambda t: None  # the plan at the tick, as before plan_history.py
     sim.reset(ctl.q.copy())
     inbox = collections.deque([sim.measure()] * (delay_ticks + 1), maxlen=delay_ticks + 1)
-    pending = None
-    y = []
+    outbox: collections.deque = collections.deque()
+    rng = np.random.default_rng(3)
+    y, handed = [], inbox[0]
     for _ in range(5000):
-        s = ctl.tick(0.002, BaseCommand(vy=0.3, gait="trot"), inbox[0], 0.002 * delay_ticks)
-        if pending is not None:
-            sim.command(pending)
-        pending = s.motor
+        handed = handed if rng.random() < repeat else inbox[0]
+        s = ctl.tick(0.002, BaseCommand(vy=0.3, gait="trot"), handed, 0.002 * delay_ticks)
+        outbox.append(s.motor)
+        if len(outbox) > setpoint_delay:
+            sim.command(outbox.popleft())
         sim.step(0.002)
         inbox.append(sim.measure())
         t = sim.truth()
@@ -71,10 +79,11 @@ def test_a_late_measurement_is_judged_by_the_plan_of_its_instant():
     """10 ms late, the estimator judged each foot by the plan of the tick: a foot planned down in the last
     10 ms counted as a stance anchor while the measurement still showed it in the air, and the landing
     load asked for a touch the measurement could not have seen yet. Menagerie's Go1 trotting sideways at
-    0.3 m/s made 0.231 m/s; judged by the plan of the measurement's instant, 0.280."""
+    0.3 m/s made 0.231 m/s (0.246 with today's velocity feedback); judged by the plan of the measurement's
+    instant, 0.280."""
     with_history = _late_loop(5, True)
     assert abs(with_history - 0.3) <= 0.1 * 0.3, f"{with_history:.3f} m/s for 0.3"
-    assert with_history - _late_loop(5, False) > 0.03
+    assert with_history - _late_loop(5, False) > 0.02
 
 
 @pytest.mark.parametrize("told", [False, True])
@@ -99,3 +108,14 @@ def test_a_latency_the_robots_clock_cannot_show_can_be_told(told):
         assert abs(vy - 0.3) <= 0.05 * 0.3, f"{vy:.3f} m/s for 0.3"
     else:  # what it costs not to know it (if this passes, the floor no longer matters: say so in the docs)
         assert vy < 0.9 * 0.3, f"{vy:.3f} m/s for 0.3"
+
+
+def test_the_base_velocity_feedback_survives_a_loop_as_late_as_the_wire():
+    """Over Zenoh in real time with the benchmarks' degraded link, Menagerie's Go1 trotting sideways at
+    0.3 m/s fell into a rocking mode in 4 runs of 8 (−20 to −32 % of the speed): the stance forces' PD on
+    the horizontal velocity (5 s⁻¹) pushed against the trunk's sway a loop's delay too late. At 2.5 s⁻¹
+    none of 6 did (−4.0 to −5.3 %). In lockstep with the loop as late (setpoints 2 ticks, measurements
+    4 ticks, 20 % repeated): 0.232 m/s at 5 s⁻¹, 0.268 at 2.5 (the default)."""
+    vy = _late_loop(4, setpoint_delay=2, repeat=0.2)
+    assert abs(vy - 0.3) <= 0.15 * 0.3, f"{vy:.3f} m/s for 0.3"
+    assert vy - _late_loop(4, setpoint_delay=2, repeat=0.2, kv_xy=5.0) > 0.02
