@@ -338,7 +338,8 @@ def test_random_stances_on_flat_ground_satisfy_cones_and_balance(go1, ff, subset
 
 def test_base_feedback_pushes_toward_the_plan(go1, ff):
     """The PD's signs: 1 cm below the plan → a_z = +1 m/s² (the contacts push 1.3 N harder per cm);
-    rolled +0.1 rad past the plan → α_x = −10 rad/s², a moment I_G·α from the feet; yaw is left alone."""
+    rolled +0.1 rad past the plan → α_x = −0.1·K_p (−5 rad/s²), a moment I_G·α from the feet; yaw is left
+    alone, unless asked: then with its own gains."""
     from wbik.core.dynamics import BaseFeedbackGains, base_acceleration
 
     g = BaseFeedbackGains()
@@ -349,9 +350,14 @@ def test_base_feedback_pushes_toward_the_plan(go1, ff):
     assert info.balanced and forces[:, 2].sum() == pytest.approx(ff.mass * (G + 1.0), rel=1e-7)
     rolled = pin.rpy.rpyToMatrix(0.1, 0.0, 0.0)
     acc = base_acceleration(g, np.zeros(3), rolled, np.zeros(3), np.zeros(3), np.zeros(3), R)
-    np.testing.assert_allclose(acc[3:], [-10.0, 0, 0], atol=1e-9)
+    np.testing.assert_allclose(acc[3:], [-0.1 * g.kp_attitude, 0, 0], atol=1e-9)
+    assert g.kp_attitude == 50.0
     yawed = pin.rpy.rpyToMatrix(0.0, 0.0, 0.3)
     assert np.allclose(base_acceleration(g, np.zeros(3), yawed, np.zeros(3), np.zeros(3), np.zeros(3), R), 0.0)
+    gy = BaseFeedbackGains(yaw=True)
+    a_little = pin.rpy.rpyToMatrix(0.0, 0.0, 0.1)
+    turning = base_acceleration(gy, np.zeros(3), a_little, np.zeros(3), [0, 0, 0.2], np.zeros(3), R)
+    np.testing.assert_allclose(turning[3:], [0, 0, -0.1 * gy.kp_yaw - 0.2 * gy.kd_yaw], atol=1e-9)
     # velocity feedback and the bounds: 2 m/s too slow asks for 10 m/s², clamped to 5
     acc = base_acceleration(g, np.zeros(3), R, np.zeros(3), np.zeros(3), np.zeros(3), R, plan_velocity=[2.0, 0, 0])
     np.testing.assert_allclose(acc[:3], [g.max_linear, 0, 0])
