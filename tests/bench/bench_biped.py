@@ -11,7 +11,7 @@ Kinematic (the plan is the robot, judged on its configurations: tests/biped_walk
 
 Physics, closed loop (the robot's estimate, the measured DCM, the soles' feedforward), 20 s each:
 vx 0.2 and 0.3 m/s (Talos 0.2), vy 0.1, wz 0.3 without a fall and within 15 % of the command over
-the last 5 s; standing 20 s without drifting more than 2 cm; a 20 N × 0.1 s lateral push while
+the whole strides of the last 5 s; standing 20 s without drifting more than 2 cm; a 20 N × 0.1 s lateral push while
 stepping in place survived. On the G1 built from its URDF, MuJoCo Menagerie's G1
 (tests/data/menagerie_g1) and Talos: in lockstep in this process, and real time over Zenoh with
 ``wbik serve`` and the simulator (``wbik sim``'s own build and node) as separate processes.
@@ -20,6 +20,7 @@ stepping in place survived. On the G1 built from its URDF, MuJoCo Menagerie's G1
 from __future__ import annotations
 
 import json
+import math
 import os
 import re
 import shutil
@@ -364,6 +365,18 @@ def sim_child(argv: list[str]) -> int:
     return 0
 
 
+def velocity_window(robot: str, last: float = 5.0) -> float:
+    """The seconds the velocity is averaged over: the whole strides (2 steps, the gait's period) that fit
+    in the last ``last`` seconds. A biped's body sways toward each stance foot (Talos walking sideways:
+    ±6 cm at 0.1 m/s, a stride of 1.5 s): a window that is not whole strides reads a phase of that
+    sway as velocity (Talos' last 5 s, 3⅓ strides, read −36 % of a walk that makes −9 % per stride)."""
+    from wbik.core import load_robot
+    from wbik.core.walking.biped_controller import biped_options
+
+    stride = 2.0 * biped_options(load_robot(robot)).timing.step
+    return stride * max(1, math.floor(last / stride + 1e-9))
+
+
 def judge(scenario, r: dict) -> tuple[float, str, bool, str]:
     """(value, unit, passed, target) of one physics scenario from its truth trace."""
     name, robot, model, spec, push = scenario
@@ -375,7 +388,8 @@ def judge(scenario, r: dict) -> tuple[float, str, bool, str]:
         return drift, "m", drift <= STAND_DRIFT, f"no fall, drift <= {STAND_DRIFT:g} m"
     if spec == "inplace":
         return float(np.abs(rpy[:, :2]).max()), "rad", True, "no fall after the push (largest roll/pitch)"
-    w = t >= t[-1] - 5.0
+    # the velocity over the whole strides in the last 5 s (velocity_window)
+    w = t >= t[-1] - velocity_window(robot) - 1e-9
     c, s = np.cos(rpy[w, 2]), np.sin(rpy[w, 2])
     dp = np.gradient(pos[w, :2], t[w], axis=0)
     vx, vy = c * dp[:, 0] + s * dp[:, 1], -s * dp[:, 0] + c * dp[:, 1]
@@ -448,7 +462,7 @@ def run(args) -> list[dict]:
     for s, r in zip(scenarios, results):
         value, unit, ok, target = judge(s, r)
         rows.append({"section": "biped", "metric": f"{MODEL_NAMES[(s[1], s[2])]}, {s[0]}, lockstep: "
-                                                   + ("velocity error (last 5 s)" if unit == "%" else
+                                                   + ("velocity error (whole strides, last 5 s)" if unit == "%" else
                                                       "drift" if unit == "m" else "largest roll/pitch"),
                      "value": value, "unit": unit, "target": target, "passed": bool(ok)})
         cpu += r["cpu_s"]
@@ -466,7 +480,7 @@ def run(args) -> list[dict]:
         value, unit, ok, target = judge(s, r)
         rows.append({"section": "biped", "metric": f"{MODEL_NAMES[(s[1], s[2])]}, {s[0]}, real time over Zenoh "
                                                    "(serve + sim processes): "
-                                                   + ("velocity error (last 5 s)" if unit == "%" else "drift"),
+                                                   + ("velocity error (whole strides, last 5 s)" if unit == "%" else "drift"),
                      "value": value, "unit": unit, "target": target, "passed": bool(ok),
                      "anchor": {"name": "missed ticks", "value": r["missed_share"], "unit": "%"}})
     return rows
