@@ -480,7 +480,8 @@ def run(args) -> list[dict]:
         value, unit, ok, target = judge(s, r)
         rows.append({"section": "biped", "metric": f"{MODEL_NAMES[(s[1], s[2])]}, {s[0]}, real time over Zenoh "
                                                    "(serve + sim processes): "
-                                                   + ("velocity error (whole strides, last 5 s)" if unit == "%" else "drift"),
+                                                   + ("velocity error (whole strides, last 5 s)" if unit == "%"
+                                                      else "drift"),
                      "value": value, "unit": unit, "target": target, "passed": bool(ok),
                      "anchor": {"name": "missed ticks", "value": r["missed_share"], "unit": "%"}})
     return rows
