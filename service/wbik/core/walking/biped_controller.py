@@ -41,6 +41,7 @@ from ..estimation import BaseEstimate
 from ..measurement import Measurement
 from ..motor import MotorCommand
 from ..robot import Robot
+from .arm_swing import ArmSwing, ArmSwingOptions
 from .base_command import BaseCommand, BaseIntegrator, BaseLimits, BaseState
 from .biped_feedback import BipedFeedback, BipedFeedbackOptions
 from .biped_gait import BipedScheduler, BipedTiming
@@ -104,10 +105,16 @@ class BipedOptions:
     adjust_until: float = 0.75       # share of a swing after which its landing is kept
     adjust_speed: float = 0.5        # m/s: how fast an adjusted landing may move during a swing
     auto_stand: bool = True          # stop once still, the feet side by side
+    # per step: the share of the last landing's shortfall (where the foot was measured to land against where
+    # the command alone would put it) added to the footsteps' velocity; 0: off
+    stride_feedback: float = 0.1
+    max_stride_correction: float = 0.5   # the correction's bound, as a share of the commanded velocity
     max_lin_acc: float = 0.2         # m/s², the base integrator's ramp (faster: the DCM cannot follow within a step)
     max_ang_acc: float = 0.4         # rad/s²
     footsteps: FootstepOptions = field(default_factory=FootstepOptions)
     tracking: BipedTrackingOptions = field(default_factory=BipedTrackingOptions)
+    # the upper body swings against the legs' yaw momentum (:mod:`.arm_swing`; gain 0: off)
+    arm_swing: ArmSwingOptions = field(default_factory=ArmSwingOptions)
     feedback: BipedFeedbackOptions = field(default_factory=BipedFeedbackOptions)
     fall: FallOptions = field(default_factory=FallOptions)
 
@@ -209,6 +216,9 @@ class BipedController:
         self._centres: dict[Footstep, np.ndarray] = {}
         self._betas: dict[tuple[float, ...], float] = {}
         self._adjusted = 0.0      # m, how far the last swing's landing was moved from its nominal place
+        self._v_corr = np.zeros(2)                     # the stride feedback's velocity correction (heading frame)
+        self._liftoff_support: Footstep | None = None  # the support of the swing in progress
+        self._liftoff_nominal: Footstep | None = None  # its landing at the command alone, planned at its lift-off
         self.adjustment = np.zeros(2)
         self._gravity = float(-m.gravity.linear[2])
         self._v_plan: np.ndarray | None = None       # the plan's tangent velocity over the last tick
@@ -221,7 +231,9 @@ class BipedController:
         self.lipm = LipmPlan(centre, self.pendulum_height, o.dcm_gain, o.zmp_margin, float(-m.gravity.linear[2]))
         self._start_zmp: np.ndarray | None = None   # the ZMP a walk starts from (dcm.start_zmp)
         self._stop_from: np.ndarray | None = None    # the ZMP a stop starts from
-        self.tracker = BipedIK(robot, o.tracking)
+        self.arm_swing = ArmSwing(robot, o.arm_swing)
+        self.tracker = BipedIK(robot, o.tracking,
+                               (self.arm_swing.upper, o.arm_swing.weight) if self.arm_swing.enabled else None)
         self.feedback = BipedFeedback(robot, self.soles, self.side_foot, self.pendulum_height, o.feedback)
         self._report_plan: BipedPlan | None = None
         self.sole_targets = self._sole_poses(0.0)[0]
@@ -356,7 +368,28 @@ class BipedController:
     # -- the plan ---------------------------------------------------------------------------
     def _velocity(self) -> tuple[float, float, float]:
         b = self.base.state
-        return (b.vx, b.vy, b.wz)
+        c = self._v_corr
+        return (b.vx + float(c[0]), b.vy + float(c[1]), b.wz)
+
+    def _stride_feedback(self, side: int, landed: Footstep) -> None:
+        """At a touch-down: correct the footsteps' velocity by the share ``stride_feedback`` of how far
+        the foot landed short of (or beyond) where the command alone put it at its lift-off (the
+        footstep from the same support at the integrator's velocity then), in the support's heading frame."""
+        o, b = self.options, self.base.state
+        k, nominal = o.stride_feedback, self._liftoff_nominal
+        if k <= 0.0 or nominal is None or nominal.side != side:
+            return
+        v = np.array([b.vx, b.vy])
+        if not np.any(v):
+            self._v_corr[:] = 0.0
+            return
+        yaw = self._liftoff_support.yaw if self._liftoff_support is not None else nominal.yaw
+        c, s_ = math.cos(yaw), math.sin(yaw)
+        dx, dy = nominal.x - landed.x, nominal.y - landed.y
+        short = np.array([c * dx + s_ * dy, -s_ * dx + c * dy])
+        self._v_corr += k * short / o.timing.step
+        bound = o.max_stride_correction * np.abs(v)
+        np.clip(self._v_corr, -bound, bound, out=self._v_corr)
 
     def _nominal(self, support: Footstep, side: int, n: int) -> tuple[list[Footstep], list[ZmpPhase], np.ndarray]:
         """``n`` footsteps after ``support`` at the integrator's velocity, the ZMP plan through them
@@ -611,12 +644,17 @@ class BipedController:
             # bounded speed over its stance (a jump of the target would jerk the whole body)
             self._landed[ev.touch_down] = (self.feedback.measured_footstep(self.swing_target, est)
                                            if est is not None and o.feedback.measured_footholds else None)
+            landed = self._landed[ev.touch_down] or self.swing_target
+            self._stride_feedback(ev.touch_down, landed)
             self.swing, self.swing_target = None, None
         self._settle_footholds(dt)
         if ev.lift_off is not None:
             side = ev.lift_off
             support = self.stance[1 - side]
             target = self.planner.plan(support, side, self._velocity(), o.timing.step, 1)[0]
+            self._liftoff_support = support
+            b0 = self.base.state
+            self._liftoff_nominal = self.planner.plan(support, side, (b0.vx, b0.vy, b0.wz), o.timing.step, 1)[0]
             start = self.stance[side]
             p0 = self._sole_pose(start).translation
             p1 = self._sole_pose(target).translation
@@ -673,6 +711,9 @@ class BipedController:
         # the tick that anchored the plan steps the IK from the measured configuration onto the plan's
         # targets: a correction, not a motion (its velocity would read as an acceleration spike next tick)
         self._v_plan = None if self._anchored_now else v_plan
+        if self.arm_swing.enabled:   # the upper body's target for the next tick, against the legs' yaw momentum
+            self.tracker.set_upper_body(self.arm_swing.step(q_next, v_plan if self._v_plan is not None else
+                                                            np.zeros_like(v_plan), dt))
         accel = self._a_plan
         q_from_motor = q_next if self._anchored_now else q_prev  # anchored: no setpoint velocity for the correction
         motor, ff_status = self._motor(q_from_motor, dt, contacts, est, lost, com_prev, accel)
@@ -717,6 +758,10 @@ class BipedController:
         self._landed = [None, None]
         self._start_zmp = self._stop_from = None
         self._v_plan = self._a_plan = None
+        self.arm_swing.reset()
+        self.tracker.set_upper_body(self.arm_swing.offset)
+        self._v_corr[:] = 0.0
+        self._liftoff_support = self._liftoff_nominal = None
         fb.place(self.stance)
         self.lipm = LipmPlan(fb.com[:2], self.pendulum_height, o.dcm_gain, o.zmp_margin, self._gravity)
         b = self.base.state

@@ -50,7 +50,10 @@ class BipedTrackingOptions:
 class BipedIK:
     """The tasks of the module docstring on one :class:`IKSolver`; feet in ``robot.feet`` order."""
 
-    def __init__(self, robot: Robot, options: BipedTrackingOptions | None = None):
+    def __init__(self, robot: Robot, options: BipedTrackingOptions | None = None,
+                 upper_body: tuple[np.ndarray, float] | None = None):
+        """``upper_body`` = (mask of the upper body's joints, weight): a second posture target on those
+        joints (the arm swing's, :mod:`.arm_swing`), moved with :meth:`set_upper_body`."""
         self.robot = robot
         self.options = o = options or BipedTrackingOptions()
         self.soles = [FramePoseTask(f, pin.SE3.Identity(), o.stance_weight) for f in robot.feet]
@@ -66,6 +69,13 @@ class BipedIK:
         self.posture = PostureTask(robot, robot.q_stand, w_posture)
         self._stance = [True] * len(self.soles)
         tasks: list[Task] = [*self.soles, self.com, self.base, self.posture]
+        self.upper: PostureTask | None = None
+        if upper_body is not None:
+            mask, weight = upper_body
+            self._upper_mask = np.asarray(mask, dtype=bool)
+            self.upper = PostureTask(robot, robot.q_stand, np.where(self._upper_mask, weight, 0.0))
+            self._upper_rest = self.upper.ref.copy()
+            tasks.append(self.upper)
         self.velocity = JointVelocityLimit(robot, 0.002, o.velocity_scale)
         self.solver = IKSolver(robot, tasks, [JointPositionLimit(robot), self.velocity],
                                damping=o.damping, backend=o.backend)
@@ -94,6 +104,13 @@ class BipedIK:
         self.base.target = base
         self.base.feedforward = None if base_next is None else self._twist(base, base_next)
         self.base.gain = gain
+
+    def set_upper_body(self, offsets: np.ndarray) -> None:
+        """The upper body's posture target: the standing pose moved by ``offsets`` (its joints, rad)."""
+        if self.upper is not None:
+            ref = self.upper.ref
+            ref[:] = self._upper_rest
+            ref[self._upper_mask] += offsets
 
     def step(self, q: np.ndarray, dt: float, soles: list[pin.SE3], soles_next: list[pin.SE3], com: np.ndarray,
              com_next: np.ndarray, base: pin.SE3, base_next: pin.SE3,
