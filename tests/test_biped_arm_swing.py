@@ -46,7 +46,7 @@ def _yaw_momentum(walk) -> np.ndarray:
 
 
 def test_the_g1_walks_with_its_yaw_momentum_cancelled():
-    """At 0.3 m/s the plan's legs carry ±0.48 N·m·s of yaw momentum, changing sign every step; the
+    """At 0.3 m/s the plan's legs carry ±0.69 N·m·s of yaw momentum, changing sign every step; the
     arms and the waist carry it back: the whole body's |L_z| stays under a quarter of that, with the
     soles still, the joints in their limits."""
     r = load_robot("g1")
@@ -71,7 +71,7 @@ def test_the_g1_walks_with_its_yaw_momentum_cancelled():
 def test_menagerie_g1_walks_03():
     """Menagerie's G1 at 0.3 m/s with the defaults (the arm swing, the stride feedback): without the
     swing its stance foot spins on its toe (no torsional friction, three close contact points) and it
-    falls at 6.5 s; without the stride feedback it walks 11 % slow."""
+    falls at 6.5 s."""
     from wbik.sim import Simulation
     from wbik.sim.lockstep import Lockstep
     from wbik.sim.menagerie_g1 import menagerie_g1_model

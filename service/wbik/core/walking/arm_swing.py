@@ -20,9 +20,9 @@ that is mostly the waist's yaw and the shoulders' pitch, one arm forward as the 
 
 integrated into offsets θ of the upper body's posture that leak back to the standing pose with
 ``leak_tau`` (the legs' L_z averages zero over a stride: the arms swing about their rest pose, as
-an arm swing does). The offsets and their rate over the tick are a posture target of their own
-(:class:`~wbik.core.tasks.PostureTask` with ``weight`` on the upper body's joints), so the same
-QP step tracks them; the closed loop's feedforward feeds their accelerations forward with the rest.
+an arm swing does). The offsets move the reference of the IK's posture task (or, with ``weight``,
+a posture target of their own), so the same QP step tracks them; the closed loop's feedforward
+feeds their accelerations forward with the rest.
 A turn is the whole body's rotation, not the legs': only the legs' joint velocities count (the
 base's are left out).
 """
@@ -41,7 +41,10 @@ from ..robot import Robot
 class ArmSwingOptions:
     gain: float = 1.0          # share of the legs' yaw momentum the upper body carries the other way (0: off)
     leak_tau: float = 0.5      # s: the swing's offsets return to the standing pose with this time constant
-    weight: float = 1.0        # the upper body's posture target (1/rad), against the posture's own pull
+    # > 0: the offsets are a posture target of their own with this weight (1/rad) on the upper body's joints;
+    # 0: they move the posture's own reference (its light weights on the arms, 3e-3: the IK still uses the arms
+    # for the CoM; held at weight 1 they cost the kinematic walk 1.3 cm of the whole body's ZMP margin)
+    weight: float = 0.0
     max_offset: float = 0.5    # rad: largest offset of any upper-body joint from its standing position
 
 

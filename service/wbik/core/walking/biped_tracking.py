@@ -73,9 +73,12 @@ class BipedIK:
         if upper_body is not None:
             mask, weight = upper_body
             self._upper_mask = np.asarray(mask, dtype=bool)
-            self.upper = PostureTask(robot, robot.q_stand, np.where(self._upper_mask, weight, 0.0))
+            if weight > 0.0:
+                self.upper = PostureTask(robot, robot.q_stand, np.where(self._upper_mask, weight, 0.0))
+                tasks.append(self.upper)
+            else:   # the posture's own reference moves (its weights stay)
+                self.upper = self.posture
             self._upper_rest = self.upper.ref.copy()
-            tasks.append(self.upper)
         self.velocity = JointVelocityLimit(robot, 0.002, o.velocity_scale)
         self.solver = IKSolver(robot, tasks, [JointPositionLimit(robot), self.velocity],
                                damping=o.damping, backend=o.backend)
