@@ -69,15 +69,17 @@ def test_the_g1_walks_with_its_yaw_momentum_cancelled():
 
 
 def test_menagerie_g1_walks_03():
-    """Menagerie's G1 at 0.3 m/s with the defaults (the arm swing, the stride feedback): without the
-    swing its stance foot spins on its toe (no torsional friction, three close contact points) and it
-    falls at 6.5 s."""
+    """Menagerie's G1 at 0.3 m/s with the arm swing (opt-in: off by default, it costs the real-time
+    walks their balance, docs/walking-bipeds.md) and the stride feedback: without the swing its stance
+    foot spins on its toe (no torsional friction, three close contact points) and it falls at 6.5 s."""
     from wbik.sim import Simulation
     from wbik.sim.lockstep import Lockstep
     from wbik.sim.menagerie_g1 import menagerie_g1_model
 
     r = load_robot("g1")
-    run = Lockstep(BipedController(r), Simulation(menagerie_g1_model(MENAGERIE_G1)))
+    o = biped_options(r)
+    o.arm_swing.gain = 1.0
+    run = Lockstep(BipedController(r, options=o), Simulation(menagerie_g1_model(MENAGERIE_G1)))
     log = run.run(8.0, lambda t: BaseCommand(0.3) if t >= 1.0 else BaseCommand())
     assert not log.fell
     assert abs(log.velocity_heading(2.0)[0] - 0.3) < 0.3 * 0.3
