@@ -86,6 +86,12 @@ def test_mistakes_in_flags_and_files_are_exit_2_in_one_line(tmp_path):
         "serve-bad-terrain": (["serve", "--terrain", "lava:3", "--no-log"], "lava"),
         "serve-bad-walk-rate": (["serve", "--log-walk-visual-rate", "-1", "--no-log"], "--log-walk-visual-rate must"),
         "serve-bad-visual-rate": (["serve", "--log-visual-rate", "nan", "--no-log"], "--log-visual-rate must"),
+        # argparse's own refusals: one line too (the usage block is --help's)
+        "serve-latency-not-a-number": (["serve", "--measurement-latency", "abc", "--no-log"],
+                                       "wbik serve: error: argument --measurement-latency: invalid float value: 'abc'"),
+        "walk-vx-not-a-number": (["walk", "--vx", "fast", "--connect", dead], "wbik walk: error: argument --vx"),
+        "solve-unknown-flag": (["solve", "--nope", "--connect", dead], "unrecognized arguments: --nope"),
+        "no-command": ([], "wbik: error: the following arguments are required: command"),
         "serve-bad-measurement-latency": (["serve", "--measurement-latency", "0.05", "--no-log"],
                                           "measurement latency must be >= 0 s and below the measurement timeout"),
         # values the log's writer would refuse in its own process (a traceback there, a service without a log)

@@ -18,7 +18,17 @@ import sys
 
 from google.protobuf import json_format
 
-from .cli_support import CliError, Exit, first_line, namespace_of, parse_floats, parse_foot, robot_name, session_args
+from .cli_support import (
+    CliError,
+    Exit,
+    OneLineParser,
+    first_line,
+    namespace_of,
+    parse_floats,
+    parse_foot,
+    robot_name,
+    session_args,
+)
 
 # modules of wbik_client besides `solve` below, each with add_parser(subparsers)
 CLIENT_COMMANDS: tuple[str, ...] = ("feet", "info")
@@ -158,7 +168,7 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     """The ``wbik`` parser; given the ``argv`` it will parse, only the command they name is registered
     with its arguments (importing every command's module, the IK core and MuJoCo among them, took
     a second before `wbik solve` could send its request)."""
-    p = argparse.ArgumentParser(prog="wbik", description="Whole-body IK for legged robots over Zenoh")
+    p = OneLineParser(prog="wbik", description="Whole-body IK for legged robots over Zenoh")
     p.add_argument("-v", "--verbose", action="store_true")
     sub = p.add_subparsers(dest="command", required=True)
     only = command_of(argv) if argv is not None else None

@@ -30,6 +30,7 @@ import enum
 import math
 import re
 from pathlib import Path
+from typing import NoReturn
 
 import zenoh
 
@@ -112,6 +113,14 @@ def namespace_of(args) -> str:
 
 
 # -- the session flags of every client command ---------------------------------------------------
+class OneLineParser(argparse.ArgumentParser):
+    """argparse answering a mistake in one line, exit 2 (Exit.USAGE); the usage block is --help's.
+    The commands' parsers are of this class too: add_subparsers makes them of the parent's."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(int(Exit.USAGE), f"{self.prog}: error: {message} (`{self.prog} --help` lists the options)\n")
+
+
 def session_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("zenoh session")
     g.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",

@@ -32,7 +32,7 @@ from wbik.core import kernel
 from wbik.server import cpu_latency
 from wbik.server.security import AccessPolicy, SecurityOptions, TlsOptions, enable_acl_audit
 
-from wbik_client.cli_support import CliError, Exit, first_line
+from wbik_client.cli_support import CliError, Exit, OneLineParser, first_line
 
 
 # -- the service ---------------------------------------------------------------------------------
@@ -298,7 +298,7 @@ def zenoh_args(p: argparse.ArgumentParser) -> None:
 
 
 # -- the config file -----------------------------------------------------------------------------
-class ConfigFileParser(argparse.ArgumentParser):
+class ConfigFileParser(OneLineParser):
     """An argument parser whose ``--config FILE.toml`` supplies defaults: the file's values replace
     the flags' defaults before the command line is parsed, so flags given there override it."""
 
