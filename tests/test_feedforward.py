@@ -371,3 +371,51 @@ def test_base_feedback_pushes_toward_the_plan(go1, ff):
     feet = np.array([d.oMf[go1.frame_id(f)].translation for f in go1.feet])
     assert info.balanced
     np.testing.assert_allclose(sum(np.cross(p - c, f) for p, f in zip(feet, forces)), d.Ig.inertia @ alpha, atol=1e-6)
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), stance=st.sampled_from([(True, True), (True, False), (False, True)]))
+def test_a_planned_motion_is_the_dynamics_of_the_forces_the_soles_carry(seed, stance):
+    """``motion=(v, a)``: with the soles' corner forces applied, the joints accelerate as planned and the
+    base as those forces let it. Checked through pinocchio's rnea with the forces as external forces:
+    for the base acceleration that zeroes its rows (M_bb a_b = −rnea_b(q, v, [0, a_j], f_ext)), the
+    joint rows are τ. A single sole cannot carry an arbitrary plan, so the base's acceleration differs."""
+    from wbik.core.walking.biped_controller import BipedController
+
+    robot = load_robot("g1")
+    ff = BipedController(robot).feedback.feedforward
+    m, d = robot.model, robot.model.createData()
+    rng = np.random.default_rng(seed)
+    q = robot.q_stand.copy()
+    q[robot.idx_q] += 0.1 * rng.standard_normal(robot.n_joints)
+    q = robot.clip(q)
+    v, a = 0.3 * rng.standard_normal(m.nv), 0.5 * rng.standard_normal(m.nv)
+    tau, _, _, _, info = ff.compute(q, None, list(stance), motion=(v, a))
+    free = np.abs(tau) < ff.effort  # a joint at its effort limit is clipped
+    assert np.count_nonzero(~free) == info.saturated <= 2
+    pin.framesForwardKinematics(m, d, q)
+    fext = pin.StdVec_Force()
+    for _ in range(m.njoints):
+        fext.append(pin.Force.Zero())
+    k = 0
+    for i, down in enumerate(stance):
+        if not down:
+            continue
+        fid = robot.frame_id(robot.feet[i])
+        jid = m.frames[fid].parentJoint
+        for corner in ff.points[i]:
+            f = info.contact_forces[k]
+            k += 1
+            p = d.oMf[fid].act(corner)
+            fext[jid] += d.oMi[jid].actInv(pin.Force(f, np.cross(p, f)))
+    a0 = a.copy()
+    a0[:6] = 0.0
+    M = pin.crba(m, d, q)
+    M = np.triu(M) + np.triu(M, 1).T
+    a_b = np.linalg.solve(M[:6, :6], -pin.rnea(m, d, q, v, a0, fext)[:6])
+    a1 = a.copy()
+    a1[:6] = a_b
+    g = pin.rnea(m, d, q, v, a1, fext)
+    weight = pin.computeTotalMass(m) * G
+    assert np.abs(g[:6]).max() < 1e-9 * weight
+    np.testing.assert_allclose(g[robot.idx_v][free], tau[free], atol=1e-9 * weight)

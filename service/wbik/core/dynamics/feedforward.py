@@ -119,6 +119,7 @@ class Feedforward:
         iv = robot.idx_v
         self._iv = slice(int(iv[0]), int(iv[-1]) + 1) if len(iv) and np.all(np.diff(iv) == 1) else iv
         self._zero_v = np.zeros(robot.nv)
+        self._lower6 = np.tril_indices(6, -1)
         if contact_points is None:
             self.points: list[np.ndarray] | None = None
             n_points = self.n_feet
@@ -163,16 +164,15 @@ class Feedforward:
         if len(contacts) != self.n_feet:
             raise ValueError(f"contacts has {len(contacts)} entries for {self.n_feet} feet")
         o = self.options
-        M_h: tuple[np.ndarray, np.ndarray] | None = None
+        base_rows: np.ndarray | None = None
         if motion is not None:
             v_m, a_m = (np.asarray(x, dtype=float) for x in motion)
             if v_m.shape != (r.nv,) or a_m.shape != (r.nv,) or not math.isfinite(v_m.dot(v_m) + a_m.dot(a_m)):
                 raise ValueError(f"motion needs (v, a): {r.nv} finite values each")
-            M = pin.crba(m, d, q)
-            M = np.triu(M) + np.triu(M, 1).T     # pinocchio fills the upper triangle
-            h = pin.nonLinearEffects(m, d, q, v_m).copy()
-            M_h = (M, h)
-            gen = M.dot(a_m) + h                  # rnea(q, v, a), from the same M and h the torques use
+            gen = pin.rnea(m, d, q, v_m, a_m).copy()
+            base_rows = pin.crba(m, d, q)[:6].copy()   # M's base rows: pinocchio fills the upper triangle
+            lower = self._lower6
+            base_rows[:, :6][lower] = base_rows[:, :6].T[lower]
         elif o.velocity_terms:
             v = np.asarray(dq, dtype=float) if dq is not None else None
             if v is None or v.shape != (r.nv,) or not math.isfinite(v.dot(v)):
@@ -213,8 +213,8 @@ class Feedforward:
                 raise ValueError(f"applied must be {self.n_feet} shares in [0, 1]")
             owners = stance if self.points is None else [stance[j] for j in owner]
             res.forces *= np.array([lam[i] for i in owners])[:, None]
-        if M_h is not None:
-            tau = self._consistent(M_h[0], M_h[1], a_m, J.T.dot(res.forces.reshape(-1)))
+        if base_rows is not None:
+            tau = self._consistent(base_rows, gen, J.T.dot(res.forces.reshape(-1)))
         else:
             tau = tau_g - J[:, self._iv].T.dot(res.forces.reshape(-1))
         if self.points is None:
@@ -230,13 +230,14 @@ class Feedforward:
                                contact_forces=None if self.points is None else res.forces.copy())
         return self._finish(tau, kp, kd, forces, info)
 
-    def _consistent(self, M: np.ndarray, h: np.ndarray, a: np.ndarray, contact: np.ndarray) -> np.ndarray:
-        """τ for joint accelerations a_j with the contacts' generalised force ``contact`` = Jᵀf fixed
-        (the base accelerating as they let it; see :meth:`compute`); M, h at the configuration."""
+    def _consistent(self, base_rows: np.ndarray, gen: np.ndarray, contact: np.ndarray) -> np.ndarray:
+        """τ for the planned joint accelerations with the contacts' generalised force ``contact`` = Jᵀf
+        fixed, the base accelerating as they let it (see :meth:`compute`): with ``gen`` = rnea(q, v, a)
+        and ``base_rows`` = M[:6] (both at the configuration), the base's acceleration differs from the
+        plan's by Δa_b = M_bb⁻¹(Jᵀf − rnea)_b, and τ = rnea_j + M_jb Δa_b − (Jᵀf)_j."""
         iv = self._iv
-        a_j = a[iv]
-        a_b = np.linalg.solve(M[:6, :6], contact[:6] - h[:6] - M[:6, iv].dot(a_j))
-        tau: np.ndarray = M[iv, :6].dot(a_b) + M[iv][:, iv].dot(a_j) + h[iv] - contact[iv]
+        da_b = np.linalg.solve(base_rows[:, :6], contact[:6] - gen[:6])
+        tau: np.ndarray = gen[iv] + da_b.dot(base_rows[:, iv]) - contact[iv]
         return tau
 
     def _contact_rows(self, stance: list[int]) -> list[int]:
