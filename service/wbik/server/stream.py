@@ -614,23 +614,32 @@ class StreamService:
         return (s.gait, tuple(s.contacts), seq, timed_out, counts, np.round(s.joints, 6).tobytes())
 
     def _emit(self, t: _Tick, prev_q: np.ndarray, publish: bool) -> None:
-        """Build, publish (unless idle) and log the tick's two messages; a failure is a tick fault."""
+        """Build, publish (unless idle) and log the tick's two messages; a failure is a tick fault. The
+        setpoints go out before the state is built: the robot waits for them, the state is a report."""
         try:
             stamp = time.time_ns()
             joints = self._joints_msg(t.state, prev_q, t.dt, stamp)
-            state = self._state_msg(t, stamp)
         except Exception as exc:
             return self._tick_fault("building the tick's messages", exc)
         if publish:
-            try:
-                self._pub_joints.put(joints)
-                self._pub_state.put(state)
-            except Exception as exc:
-                if self._stop.is_set():
-                    return  # the session is closing under us
-                self._tick_fault("publishing", exc)
+            self._put(self._pub_joints, joints)
+        try:
+            state = self._state_msg(t, stamp)
+        except Exception as exc:
+            self._tap(self.key_joints, stream_pb2.JointSetpoints, joints, stamp)
+            return self._tick_fault("building the tick's messages", exc)
+        if publish:
+            self._put(self._pub_state, state)
         self._tap(self.key_joints, stream_pb2.JointSetpoints, joints, stamp)
         self._tap(self.key_state, stream_pb2.RobotState, state, stamp)
+
+    def _put(self, publisher: zenoh.Publisher, data: bytes) -> None:
+        """Publish ``data``; a failure is a tick fault (unless the session is closing under us)."""
+        try:
+            publisher.put(data)
+        except Exception as exc:
+            if not self._stop.is_set():
+                self._tick_fault("publishing", exc)
 
     def _joints_msg(self, s: WalkingState, prev_q: np.ndarray, dt: float, stamp: int) -> bytes:
         """JointSetpoints bytes: positions and velocities per joint, the feedforward when computed."""
