@@ -69,20 +69,64 @@ def test_the_g1_walks_with_its_yaw_momentum_cancelled():
 
 
 def test_menagerie_g1_walks_03():
-    """Menagerie's G1 at 0.3 m/s with the arm swing (opt-in: off by default, it costs the real-time
-    walks their balance, docs/walking-bipeds.md) and the stride feedback: without the swing its stance
-    foot spins on its toe (no torsional friction, three close contact points) and it falls at 6.5 s."""
+    """Menagerie's G1 at 0.3 m/s with the default options: the arm swing carries half the legs' yaw
+    momentum back (docs/walking-bipeds.md) and the stride feedback. Without the swing its stance foot
+    spins on its toe (no torsional friction, three close contact points) and it falls at 6.5 s."""
     from wbik.sim import Simulation
     from wbik.sim.lockstep import Lockstep
     from wbik.sim.menagerie_g1 import menagerie_g1_model
 
     r = load_robot("g1")
     o = biped_options(r)
-    o.arm_swing.gain = 1.0
+    assert o.arm_swing.gain > 0.0
     run = Lockstep(BipedController(r, options=o), Simulation(menagerie_g1_model(MENAGERIE_G1)))
     log = run.run(8.0, lambda t: BaseCommand(0.3) if t >= 1.0 else BaseCommand())
     assert not log.fell
     assert abs(log.velocity_heading(2.0)[0] - 0.3) < 0.3 * 0.3
+
+
+def _late_walk(gain: float, seconds: float) -> tuple[float | None, float]:
+    """Menagerie's G1 walking vx 0.2 with the loop as late as the wire at its worst: each setpoint applied
+    3 ticks late, each measurement 6 ticks old (its age given), a fifth of the ticks handed the previous one
+    again. (time of the fall or None, forward speed over the last 5 s)."""
+    import collections
+
+    from wbik.sim import Simulation
+    from wbik.sim.menagerie_g1 import menagerie_g1_model
+
+    r = load_robot("g1")
+    o = biped_options(r)
+    o.arm_swing.gain = gain
+    ctl = BipedController(r, options=o)
+    sim = Simulation(menagerie_g1_model(MENAGERIE_G1))
+    sim.reset(ctl.q.copy())
+    inbox = collections.deque([sim.measure()] * 7, maxlen=7)
+    outbox: collections.deque = collections.deque()
+    rng = np.random.default_rng(2)
+    x, handed = [], inbox[0]
+    for k in range(int(round(seconds / 0.002))):
+        handed = handed if rng.random() < 0.2 else inbox[0]
+        s = ctl.tick(0.002, BaseCommand(0.2) if k * 0.002 >= 1.0 else BaseCommand(), handed, 0.012)
+        outbox.append(s.motor)
+        if len(outbox) > 3:
+            sim.command(outbox.popleft())
+        sim.step(0.002)
+        inbox.append(sim.measure())
+        t = sim.truth()
+        if abs(t.rpy[0]) > 0.7 or abs(t.rpy[1]) > 0.7:
+            return t.time, float("nan")
+        x.append(t.base_position[0])
+    return None, float((x[-1] - x[-2500]) / 5.0)
+
+
+def test_half_the_swing_survives_a_loop_as_late_as_the_wire():
+    """The swing moves joints the loop controls only as well as it is timely: at full gain, 12–18 ms of
+    loop delay turn it into a yaw rocking of its own and Menagerie's G1 falls (here at 11.7 s; over the wire
+    in real time, in 2 runs of 2); at half gain, the default, it walks (docs/walking-bipeds.md)."""
+    fell, vx = _late_walk(0.5, 14.0)
+    assert fell is None and abs(vx - 0.2) <= 0.15 * 0.2, (fell, vx)
+    fell_full, _ = _late_walk(1.0, 14.0)
+    assert fell_full is not None
 
 
 def test_the_stride_feedback_lengthens_the_steps_a_robot_lands_short():
