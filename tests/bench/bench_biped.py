@@ -67,6 +67,11 @@ SCENARIOS = [
     ("20 N push stepping in place", "talos", "own", "inplace", PUSH),
 ]
 REALTIME = [s for s in SCENARIOS if s[0] in ("vx 0.2 m/s", "standing")]
+# the real-time rows run the service as a robot's computer would: its walking loop at SCHED_FIFO
+# (`wbik serve --stream-priority`), where the machine allows it; the walks again with the default
+# `wbik serve` beside them, reported (on a 2-core machine shared with the simulator, the loop's
+# missed ticks there are the machine's, docs/walking-bipeds.md)
+REALTIME_PRIORITY = 50
 MODEL_NAMES = {("g1", "own"): "G1 (URDF model)", ("g1", "menagerie"): "G1 (Menagerie model)",
                ("talos", "own"): "Talos (URDF model)"}
 START = 1.0              # s standing before the command
@@ -189,13 +194,13 @@ def realtime_kinematic(seconds: float, progress) -> dict:
 class _serve:
     """``wbik serve --robot R --listen EP`` as a child process (stopped with SIGINT)."""
 
-    def __init__(self, robot: str, ep: str):
-        self.robot, self.ep = robot, ep
+    def __init__(self, robot: str, ep: str, extra: tuple[str, ...] = ()):
+        self.robot, self.ep, self.extra = robot, ep, tuple(extra)
 
     def __enter__(self):
-        logdir = tempfile.mkdtemp(prefix="wbik-bench-biped-")
+        self.logdir = logdir = tempfile.mkdtemp(prefix="wbik-bench-biped-")
         self.proc = subprocess.Popen([sys.executable, "-m", "wbik_client.cli", "serve", "--robot", self.robot,
-                                      "--listen", self.ep, "--log-dir", logdir, "--rate", "500"],
+                                      "--listen", self.ep, "--log-dir", logdir, "--rate", "500", *self.extra],
                                      stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=_env(),
                                      cwd=str(ROOT), start_new_session=True)
         deadline = time.monotonic() + 90
@@ -212,6 +217,8 @@ class _serve:
         except subprocess.TimeoutExpired:
             os.killpg(self.proc.pid, signal.SIGKILL)
             self.proc.wait()
+        if not os.environ.get("WBIK_BENCH_KEEP_LOGS"):   # the service's log, for a post-mortem when kept
+            shutil.rmtree(self.logdir, ignore_errors=True)
 
 
 def _env() -> dict:
@@ -264,14 +271,22 @@ def _lockstep_job(job):
     return lockstep(*job)
 
 
-def realtime_physics(scenario, seconds: float, progress) -> dict:
-    """``wbik serve`` and the simulator (``wbik sim``'s build and node, this file's ``sim-child``) as
-    separate processes over Zenoh, real time; the commands from here; the truth from the simulator."""
+def realtime_priority_allowed(priority: int = REALTIME_PRIORITY) -> bool:
+    """Whether a process here may take SCHED_FIFO at ``priority`` (root, or ``ulimit -r`` at least that)."""
+    probe = f"import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param({int(priority)}))"
+    return hasattr(os, "SCHED_FIFO") and subprocess.run([sys.executable, "-c", probe],
+                                                        capture_output=True).returncode == 0
+
+
+def realtime_physics(scenario, seconds: float, progress, serve_args: tuple[str, ...] = ()) -> dict:
+    """``wbik serve`` (with ``serve_args``) and the simulator (``wbik sim``'s build and node, this
+    file's ``sim-child``) as separate processes over Zenoh, real time; the commands from here; the
+    truth from the simulator."""
     from wbik.server.cli.walk import CommandPublisher
 
     name, robot, model, spec, push = scenario
     ep = f"tcp/127.0.0.1:{free_port()}"
-    with _serve(robot, ep) as _:
+    with _serve(robot, ep, serve_args) as _:
         # the trace comes back in a file: through the pipe it would fill the pipe's buffer and block the
         # child until this loop's timeout
         result_file = Path(tempfile.mkdtemp(prefix="wbik-biped-")) / "result.json"
@@ -469,21 +484,30 @@ def run(args) -> list[dict]:
         sim_s += r["sim_s"]
     rows.append({"section": "biped", "metric": "biped closed loop in lockstep (controller + physics), one core",
                  "value": sim_s / cpu if cpu else float("nan"), "unit": "x real time"})
-    for s in (REALTIME if not quick else REALTIME[:1]):
+    placed = realtime_priority_allowed()
+    prio = ("--stream-priority", str(REALTIME_PRIORITY)) if placed else ()
+    serve = f"serve --stream-priority {REALTIME_PRIORITY}" if placed else "default serve (SCHED_FIFO not allowed here)"
+    runs = [(s, prio, serve, True) for s in (REALTIME if not quick else REALTIME[:1])]
+    if placed:   # the default service beside them: reported
+        runs += [(s, (), "default serve", False) for s in REALTIME if s[3] != "stand" and not quick]
+    for s, serve_args, how, judged in runs:
+        head = f"{MODEL_NAMES[(s[1], s[2])]}, {s[0]}, real time over Zenoh ({how} + sim processes)"
         try:
-            r = realtime_physics(s, seconds, args.progress)
+            r = realtime_physics(s, seconds, args.progress, serve_args)
         except Exception as exc:
-            rows.append({"section": "biped", "metric": f"{MODEL_NAMES[(s[1], s[2])]}, {s[0]}, real time over Zenoh: "
-                                                       f"failed ({type(exc).__name__}: {exc})",
+            rows.append({"section": "biped", "metric": f"{head}: failed ({type(exc).__name__}: {exc})",
                          "value": float("nan"), "unit": "%", "target": "runs", "passed": False})
             continue
         value, unit, ok, target = judge(s, r)
-        rows.append({"section": "biped", "metric": f"{MODEL_NAMES[(s[1], s[2])]}, {s[0]}, real time over Zenoh "
-                                                   "(serve + sim processes): "
-                                                   + ("velocity error (whole strides, last 5 s)" if unit == "%"
-                                                      else "drift"),
-                     "value": value, "unit": unit, "target": target, "passed": bool(ok),
-                     "anchor": {"name": "missed ticks", "value": r["missed_share"], "unit": "%"}})
+        what = "velocity error (whole strides, last 5 s)" if unit == "%" else "drift"
+        row = {"section": "biped", "metric": f"{head}: {what}", "value": value, "unit": unit,
+               "anchor": {"name": "missed ticks", "value": r["missed_share"], "unit": "%"}}
+        if judged:
+            row.update(target=target, passed=bool(ok))
+        else:
+            fell = r["fell"]
+            row["metric"] += " [reported: " + ("no fall]" if fell is None else f"fell at {fell:.1f} s]")
+        rows.append(row)
     return rows
 
 

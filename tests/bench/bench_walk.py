@@ -13,6 +13,7 @@ Targets at 500 Hz: tick p99 under the 2 ms period; under 0.1 % missed ticks.
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -100,6 +101,7 @@ def realtime(seconds: float, progress) -> dict:
             proc.wait(15)
         except subprocess.TimeoutExpired:
             proc.kill()
+        shutil.rmtree(logdir, ignore_errors=True)  # the service's log: the bench reads the states it received
 
 
 def run(args) -> list[dict]:
