@@ -274,3 +274,38 @@ def test_setpoints_carry_the_motor_command_and_the_state_an_ik_failure(router):
         stream.close()
         watch.close()
         serve.close()
+
+
+class SlowController(WalkingController):
+    """The real controller, every tick taking one and a half periods of a 100 Hz loop."""
+
+    def tick(self, dt, command=None, measurement=None, measurement_age=None):
+        time.sleep(0.015)
+        return super().tick(dt, command, measurement, measurement_age)
+
+
+def test_a_loop_that_misses_its_ticks_says_so_and_what_helps(router, monkeypatch, caplog):
+    """A walking loop whose ticks overrun their slots (a starved CPU) warns with the share it missed and the
+    tick's time against the period, and names the remedies (a CPU of its own, a real-time priority)."""
+    import logging
+
+    import wbik.server.stream as stream_mod
+    from wbik.core import load_robot
+    from wbik.server.stream import StreamService
+
+    monkeypatch.setattr(stream_mod, "MISSED_WINDOW_S", 0.5)
+    robot = load_robot("go1")
+    serve = zenoh.open(ZenohOptions(mode="peer", connect=[router]).to_config())
+    stream = StreamService(serve, robot, options=StreamOptions(rate=100.0, idle_rate=0),
+                           controller=SlowController(robot))
+    try:
+        with caplog.at_level(logging.WARNING, logger="wbik.stream"):
+            assert wait_until(lambda: any("missed" in r.getMessage() for r in caplog.records), 20.0)
+    finally:
+        stream.close()
+        serve.close()
+    line = next(r.getMessage() for r in caplog.records if "missed" in r.getMessage())
+    share = float(line.split("missed ")[1].split(" %")[0])
+    assert 20.0 < share < 50.0, line   # a slot in three
+    assert "of the 10.00 ms period" in line and "--stream-priority" in line and "--stream-cpus" in line
+    assert sum("missed" in r.getMessage() for r in caplog.records) == 1   # at most one per interval

@@ -89,6 +89,11 @@ log = logging.getLogger("wbik.stream")
 IDLE_LOG_INTERVAL_S = 2.0   # idle: a tick is logged at least this often (a heartbeat), besides every change
 FAULT_LIMIT_S = 1.0         # every tick failing for this long: the loop is dead
 WARN_INTERVAL_S = 1.0       # rejected commands and tick faults: at most one log line per this interval
+# the loop missing more than MISSED_WARN_SHARE of its ticks over a window of MISSED_WINDOW_S says so (at most
+# once per MISSED_WARN_INTERVAL_S): on a biped a missed tick is a lost correction, and the remedy is the host's
+MISSED_WINDOW_S = 5.0
+MISSED_WARN_SHARE = 0.01
+MISSED_WARN_INTERVAL_S = 30.0
 
 
 @dataclass
@@ -242,6 +247,36 @@ class _LoopDead(Exception):
     def __init__(self, reason: str):
         super().__init__(reason)
         self.reason = reason
+
+
+class _MissedWindow:
+    """The walking loop's missed ticks over windows of MISSED_WINDOW_S; a warning when a window missed
+    more than MISSED_WARN_SHARE of them, with the tick's compute time, at most once per MISSED_WARN_INTERVAL_S."""
+
+    def __init__(self, namespace: str, period: float):
+        self.namespace, self.period = namespace, period
+        self.warned_at = -math.inf
+        self.restart(time.monotonic())
+
+    def restart(self, now: float) -> None:
+        self.start, self.ticks, self.missed = now, 0, 0
+        self.compute: list[float] = []
+
+    def add(self, now: float, missed: int, compute: float) -> None:
+        self.ticks += 1
+        self.missed += missed
+        self.compute.append(compute)
+        if now - self.start < MISSED_WINDOW_S:
+            return
+        share = self.missed / (self.ticks + self.missed)
+        if share > MISSED_WARN_SHARE and now - self.warned_at >= MISSED_WARN_INTERVAL_S:
+            self.warned_at = now
+            p50, p90 = np.percentile(self.compute, [50, 90]) * 1e3
+            log.warning("walking loop of %s missed %.1f %% of its ticks over the last %.1f s (a tick took %.2f ms, "
+                        "%.2f ms at the 90th percentile, of the %.2f ms period): give the loop a CPU of its own or "
+                        "a real-time priority (wbik serve --stream-cpus, --stream-priority)", self.namespace,
+                        100.0 * share, now - self.start, p50, p90, self.period * 1e3)
+        self.restart(now)
 
 
 class StreamService:
@@ -514,6 +549,7 @@ class StreamService:
         failing_since: float | None = None
         idle_logged: tuple | None = None
         idle_logged_at = -math.inf
+        window = _MissedWindow(self.namespace, period)
         while not self._stop.is_set():
             now = time.monotonic()
             if self.options.lockstep:  # the next tick is due when the measurement answering this one comes
@@ -543,6 +579,7 @@ class StreamService:
                     log.info("walking loop of %s active", self.namespace)
                     t0, k = now, 0
                     first_dt = max(period, now - last_tick)
+                    window.restart(now)
                 else:
                     first_dt = None
                 due = t0 + k * period
@@ -577,6 +614,8 @@ class StreamService:
                 continue
             failing_since = None
             compute = time.perf_counter() - start
+            if not self.options.lockstep and not self.idle:
+                window.add(now, missed, compute)
             self.ticks += 1
             last_tick = self.last_tick_at = now
             last_state = s
