@@ -211,3 +211,30 @@ class CommandSender:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def corner_forces(robot, ff, q, contacts, contact_forces):
+    """The feedforward's per-corner contact forces (``info.contact_forces``, world axes) at
+    configuration ``q`` as pinocchio external forces (one per joint, in the joints' frames), for
+    ``pin.rnea(..., fext)``. Checks that no corner pulls."""
+    import numpy as np
+    import pinocchio as pin
+
+    m, d = robot.model, robot.model.createData()
+    pin.framesForwardKinematics(m, d, q)
+    fext = pin.StdVec_Force()
+    for _ in range(m.njoints):
+        fext.append(pin.Force.Zero())
+    k = 0
+    for i, down in enumerate(contacts):
+        if not down:
+            continue
+        fid = robot.frame_id(robot.feet[i])
+        jid = m.frames[fid].parentJoint
+        for corner in ff.points[i]:
+            f = contact_forces[k]
+            k += 1
+            assert f[2] >= -1e-9, f"corner {k} pulls: {f}"
+            p = d.oMf[fid].act(corner)
+            fext[jid] += d.oMi[jid].actInv(pin.Force(f, np.cross(p, f)))
+    return fext

@@ -11,6 +11,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from biped_walk import kinematic_walk, walk_metrics
+from helpers import corner_forces
 from wbik.core import load_robot
 from wbik.core.dynamics import Feedforward
 from wbik.core.walking import BaseCommand, WalkingController
@@ -326,22 +327,7 @@ def test_soles_balance_a_biped_and_the_torques_are_the_inverse_dynamics(name):
     for q, contacts, a in cases:
         tau, _, _, forces, info = ff.compute(q, None, contacts, None, None, a)
         assert info.status == "ok" and info.balanced, info
-        pin.framesForwardKinematics(m, d, q)
-        fext = pin.StdVec_Force()
-        for _ in range(m.njoints):
-            fext.append(pin.Force.Zero())
-        k = 0
-        for i, down in enumerate(contacts):
-            if not down:
-                continue
-            fid = robot.frame_id(robot.feet[i])
-            jid = m.frames[fid].parentJoint
-            for corner in ff.points[i]:
-                f = info.contact_forces[k]
-                k += 1
-                assert f[2] >= -1e-9
-                p = d.oMf[fid].act(corner)
-                fext[jid] += d.oMi[jid].actInv(pin.Force(f, np.cross(p, f)))
+        fext = corner_forces(robot, ff, q, contacts, info.contact_forces)
         # the base's generalised forces of the CoM's acceleration: the ground must supply m·a besides the weight
         extra = ff._extra(q, None, a)
         g = pin.rnea(m, d, q, np.zeros(m.nv), np.zeros(m.nv), fext)

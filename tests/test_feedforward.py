@@ -15,6 +15,7 @@ import pinocchio as pin
 import pytest
 from hypothesis import example, given, settings, strategies as st
 
+from helpers import corner_forces
 from wbik.core import load_robot
 from wbik.core.dynamics import (
     DEFAULT_MU,
@@ -393,21 +394,7 @@ def test_a_planned_motion_is_the_dynamics_of_the_forces_the_soles_carry(seed, st
     tau, _, _, _, info = ff.compute(q, None, list(stance), motion=(v, a))
     free = np.abs(tau) < ff.effort  # a joint at its effort limit is clipped
     assert np.count_nonzero(~free) == info.saturated <= 2
-    pin.framesForwardKinematics(m, d, q)
-    fext = pin.StdVec_Force()
-    for _ in range(m.njoints):
-        fext.append(pin.Force.Zero())
-    k = 0
-    for i, down in enumerate(stance):
-        if not down:
-            continue
-        fid = robot.frame_id(robot.feet[i])
-        jid = m.frames[fid].parentJoint
-        for corner in ff.points[i]:
-            f = info.contact_forces[k]
-            k += 1
-            p = d.oMf[fid].act(corner)
-            fext[jid] += d.oMi[jid].actInv(pin.Force(f, np.cross(p, f)))
+    fext = corner_forces(robot, ff, q, stance, info.contact_forces)
     a0 = a.copy()
     a0[:6] = 0.0
     M = pin.crba(m, d, q)
