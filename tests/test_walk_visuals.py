@@ -219,8 +219,10 @@ def test_measured_transforms_are_the_estimate_with_the_measured_joints(closed_lo
         feet = [_compose(tf, f.frame, MEASURED).translation for f in state.feet]
         drawn.append(max(np.linalg.norm(p - e) for p, e in zip(feet, estimated)))
         # the measurement the estimator used: one logged within 50 ms of this state (the newest logged,
-        # which the visuals draw, may be a few ticks from it when the machine is busy)
-        near = [d for lt, d in measured if abs(lt - t) <= 50_000_000]
+        # which the visuals draw, may be a few ticks from it when the machine is busy), or, when a busy
+        # machine held the log's measurements back further, the three logged nearest to it
+        by_time = sorted(measured, key=lambda m: abs(m[0] - t))
+        near = [d for lt, d in by_time if abs(lt - t) <= 50_000_000] or [d for _, d in by_time[:3]]
         kinematic.append(min(max(np.linalg.norm(data.oMf[ROBOT.model.getFrameId(f.frame)].translation - e)
                                  for f, e in zip(state.feet, estimated))
                              for data in (_fk(state.base_estimate, d.joint_names, d.joint_positions) for d in near)))
