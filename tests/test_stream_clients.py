@@ -14,7 +14,7 @@ from PIL import Image
 from wbik.core import load_robot
 from wbik.server.app import AppOptions, ServiceApp
 from wbik.server.cli.plot import contact_intervals, read_walk
-from wbik.server.cli.teleop import TeleopState, apply_key
+from wbik.server.cli.teleop import TeleopState, _robot_keys, apply_key
 from wbik.server.cli.view import configuration, stick_segments, terrain_mesh
 from wbik.server.cli.walk import CommandPublisher, load_script
 from wbik.server.stream import StreamOptions
@@ -115,9 +115,18 @@ def test_teleop_keys():
     assert apply_key(s, " ").command().is_zero
     st = apply_key(s, "s")
     assert st.command().gait == "stand" and st.command().is_zero
-    assert apply_key(st, "KEY_UP").command().gait == "trot"
-    assert apply_key(s, "g").gait == "walk" and apply_key(s, "4").gait == "bound"
+    assert apply_key(st, "KEY_UP").command().gait is None   # the service's own gait until one is picked
+    assert apply_key(s, "g").gait == "trot" and apply_key(apply_key(s, "g"), "g").gait == "walk"
+    assert apply_key(s, "4").gait == "bound"
     assert apply_key(s, "+").height == pytest.approx(0.275)
+    # a biped (its state reports a support phase): walk is its only gait, +/- start from its own height
+    state = stream_pb2.RobotState(support="stand")
+    state.base.position.z = 0.79
+    height, gaits = _robot_keys(state)
+    assert gaits == ("walk",) and apply_key(s, "g", height, gaits).gait == "walk"
+    assert apply_key(s, "2", height, gaits) == s and apply_key(s, "1", height, gaits).gait == "walk"
+    assert apply_key(s, "-", height, gaits).height == pytest.approx(0.78)
+    assert _robot_keys(stream_pb2.RobotState())[1] == ("trot", "walk", "pace", "bound")
     for _ in range(30):
         s = apply_key(s, "KEY_UP")
     assert s.vx == 1.0

@@ -15,6 +15,7 @@ from dataclasses import dataclass, replace
 from wbik.core.walking import BaseCommand
 
 GAIT_CYCLE = ("trot", "walk", "pace", "bound")
+BIPED_GAITS = ("walk",)   # a biped's stream (its state reports a support phase) walks, or stands
 
 
 @dataclass(frozen=True)
@@ -23,7 +24,7 @@ class TeleopState:
     vy: float = 0.0
     wz: float = 0.0
     height: float | None = None
-    gait: str = "trot"
+    gait: str | None = None   # None: the service's own (trot for four legs, walk for two) until one is picked
     standing: bool = False
     quit: bool = False
 
@@ -39,8 +40,11 @@ def _clamp(v: float, lim: float) -> float:
     return round(min(max(v, -lim), lim), 6)
 
 
-def apply_key(s: TeleopState, key: str, stand_height: float = 0.265) -> TeleopState:
-    """The new teleop state after one key (names as curses reports them: KEY_UP, ' ', 'g', ...)."""
+def apply_key(s: TeleopState, key: str, stand_height: float = 0.265,
+              gaits: tuple[str, ...] = GAIT_CYCLE) -> TeleopState:
+    """The new teleop state after one key (names as curses reports them: KEY_UP, ' ', 'g', ...).
+    ``stand_height``: the base height +/- start from while no height was asked (the robot's, from its
+    state); ``gaits``: the ones g and 1-4 pick from (a biped's: walk only)."""
     moving = replace(s, standing=False)
     if key == "KEY_UP":
         return replace(moving, vx=_clamp(s.vx + STEP_V, MAX_V))
@@ -55,10 +59,10 @@ def apply_key(s: TeleopState, key: str, stand_height: float = 0.265) -> TeleopSt
     if key in ("d", "."):
         return replace(moving, wz=_clamp(s.wz - STEP_W, MAX_W))
     if key == "g":
-        i = GAIT_CYCLE.index(s.gait) if s.gait in GAIT_CYCLE else -1
-        return replace(s, gait=GAIT_CYCLE[(i + 1) % len(GAIT_CYCLE)])
+        i = gaits.index(s.gait) if s.gait in gaits else -1
+        return replace(s, gait=gaits[(i + 1) % len(gaits)])
     if key in ("1", "2", "3", "4"):
-        return replace(s, gait=GAIT_CYCLE[int(key) - 1])
+        return replace(s, gait=gaits[int(key) - 1]) if int(key) <= len(gaits) else s
     if key == " ":
         return replace(s, vx=0.0, vy=0.0, wz=0.0)
     if key == "s":
@@ -77,9 +81,10 @@ HELP = ("↑/↓ forward/back  ←/→ sideways  a/d rotate  g gait  1-4 trot/wa
 
 
 def status_lines(s: TeleopState, state) -> list[str]:
+    gait = "stand" if s.standing else s.gait or "default"
     lines = [HELP, "",
              f"command: vx {s.vx:+.2f} m/s  vy {s.vy:+.2f} m/s  wz {s.wz:+.2f} rad/s  height "
-             f"{s.height if s.height is not None else 'default'}  gait {'stand' if s.standing else s.gait}"]
+             f"{s.height if s.height is not None else 'default'}  gait {gait}"]
     if state is None:
         lines.append("robot: no state yet (is `wbik serve` running with the stream on?)")
     else:
@@ -91,6 +96,14 @@ def status_lines(s: TeleopState, state) -> list[str]:
         lines.append(f"loop:  tick {state.tick}  compute {t.compute * 1e6:.0f} µs  missed "
                      f"{t.missed_total}/{t.ticks_total}  rejected {state.rejected_commands}")
     return lines
+
+
+def _robot_keys(state) -> tuple[float, tuple[str, ...]]:
+    """(stand_height, gaits) for :func:`apply_key` from the robot's latest state: its base's height
+    target, and a biped's gaits when the state reports a support phase (the Go1's before any state)."""
+    if state is None:
+        return 0.265, GAIT_CYCLE
+    return state.base.position.z, BIPED_GAITS if state.support else GAIT_CYCLE
 
 
 def _loop(screen, pub, rate: float) -> None:
@@ -108,7 +121,7 @@ def _loop(screen, pub, rate: float) -> None:
                 key = screen.getkey()
             except curses.error:
                 break
-            s = apply_key(s, key)
+            s = apply_key(s, key, *_robot_keys(pub.latest()))
         pub.send(s.command())
         screen.erase()
         for i, line in enumerate(status_lines(s, pub.latest())):
