@@ -272,6 +272,25 @@ def test_a_stand_command_finishes_the_step_in_progress():
     np.testing.assert_allclose(s.feet_targets[foot], landed)
 
 
+def test_naming_the_walk_at_a_zero_command_steps_in_place_until_the_command_drops_it():
+    """``gait walk`` at a zero velocity steps in place (both feet lift, the base stays); the same zero
+    command without a gait stops once the feet are side by side; never named, the robot stands."""
+    ctl = BipedController(load_robot("g1"))
+    start = ctl.base_target.translation[:2].copy()
+    lifted = {LEFT: 0, RIGHT: 0}
+    for _ in range(int(4.0 / 0.002)):
+        s = ctl.tick(0.002, BaseCommand(gait="walk"))
+        if s.biped.phase in ("left", "right"):
+            lifted[RIGHT if s.biped.phase == "left" else LEFT] += 1
+    assert min(lifted.values()) > 0.5 / 0.002   # each foot in the air for over 0.5 s of the 4
+    assert s.biped.phase != "stand" and np.linalg.norm(s.base_position[:2] - start) < 0.02
+    for _ in range(int(3.0 / 0.002)):
+        s = ctl.tick(0.002, BaseCommand())
+    assert s.biped.phase == "stand" and all(s.contacts)
+    still = BipedController(load_robot("g1"))
+    assert {still.tick(0.002, BaseCommand()).biped.phase for _ in range(500)} == {"stand"}
+
+
 def test_commands_outside_the_envelope_or_for_four_legs_are_refused():
     robot = load_robot("g1")
     ctl = BipedController(robot)

@@ -79,13 +79,10 @@ def test_menageries_g1_steps_in_place_without_a_fall():
     edge, the capsule heel rolls and the robot fell at 4.4 s)."""
     from pathlib import Path
 
-    from wbik.core.walking.biped_controller import biped_options
     from wbik.sim.menagerie_g1 import menagerie_g1_model
 
     robot = load_robot("g1")
-    options = biped_options(robot)
-    options.auto_stand = False
-    ctl = BipedController(robot, options=options)
+    ctl = BipedController(robot)   # the default options: gait walk at a zero command steps in place
     run = Lockstep(ctl, Simulation(menagerie_g1_model(Path(__file__).parent / "data" / "menagerie_g1")))
     log = run.run(7.0, lambda t: BaseCommand(gait="walk") if t > 1.0 else BaseCommand())
     assert not log.fell and log.ik_failed == 0

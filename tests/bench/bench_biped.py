@@ -66,10 +66,10 @@ SCENARIOS = [
     ("standing", "talos", "own", "stand", None),
     ("20 N push stepping in place", "talos", "own", "inplace", PUSH),
 ]
-REALTIME = [s for s in SCENARIOS if s[0] in ("vx 0.2 m/s", "standing")]
+REALTIME = SCENARIOS   # every scenario again in real time, over Zenoh, separate processes
 # the real-time rows run the service as a robot's computer would: its walking loop at SCHED_FIFO
-# (`wbik serve --stream-priority`), where the machine allows it; the walks again with the default
-# `wbik serve` beside them, reported (on a 2-core machine shared with the simulator, the loop's
+# (`wbik serve --stream-priority`), where the machine allows it; the walks at vx 0.2 again with the
+# default `wbik serve` beside them, reported (on a 2-core machine shared with the simulator, the loop's
 # missed ticks there are the machine's, docs/walking-bipeds.md)
 REALTIME_PRIORITY = 50
 MODEL_NAMES = {("g1", "own"): "G1 (URDF model)", ("g1", "menagerie"): "G1 (Menagerie model)",
@@ -255,10 +255,7 @@ def lockstep(scenario, seconds: float) -> dict:
 
     name, robot, model, spec, push = scenario
     r = load_robot(robot)
-    options = biped_options(r)
-    if spec == "inplace":
-        options.auto_stand = False
-    ctl = BipedController(r, options=options)
+    ctl = BipedController(r, options=biped_options(r))   # the service's options: "walk" at zero steps in place
     run = Lockstep(ctl, _simulation(robot, model, push))
     c0 = time.thread_time()
     log = run.run(seconds, lambda t: _command(spec, t))
@@ -489,7 +486,7 @@ def run(args) -> list[dict]:
     serve = f"serve --stream-priority {REALTIME_PRIORITY}" if placed else "default serve (SCHED_FIFO not allowed here)"
     runs = [(s, prio, serve, True) for s in (REALTIME if not quick else REALTIME[:1])]
     if placed:   # the default service beside them: reported
-        runs += [(s, (), "default serve", False) for s in REALTIME if s[3] != "stand" and not quick]
+        runs += [(s, (), "default serve", False) for s in REALTIME if s[0] == "vx 0.2 m/s" and not quick]
     for s, serve_args, how, judged in runs:
         head = f"{MODEL_NAMES[(s[1], s[2])]}, {s[0]}, real time over Zenoh ({how} + sim processes)"
         try:

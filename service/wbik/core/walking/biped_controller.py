@@ -11,9 +11,10 @@ on the robot where it stands when the loop closes, standing while measurements a
 
 1. the command, clamped to the robot's envelope (:class:`BipedEnvelope`), ramps the base
    integrator's velocity (acceleration-limited, :mod:`.base_command`);
-2. walk or stop: a moving command opens a walk (:mod:`.biped_gait`); a ``stand`` command stops it
-   at the next touch-down; a zero command, once the base is still and a step has brought the feet
-   back side by side, stops it too (``auto_stand``);
+2. walk or stop: a moving command opens a walk (:mod:`.biped_gait`), so does a zero one naming the
+   ``walk`` gait (stepping in place); a ``stand`` command stops it at the next touch-down; a zero
+   command without a gait, once the base is still and a step has brought the feet back side by side,
+   stops it too (``auto_stand``);
 3. at a lift-off, the swing foot's landing is the first footstep of :mod:`.footsteps` (planned at
    the integrator's velocity) and its flat swing (:mod:`.sole_swing`) starts;
 4. the footsteps ahead and the phases of the gait make the ZMP plan; the pendulum (:mod:`.dcm`)
@@ -104,7 +105,7 @@ class BipedOptions:
     max_step_adjust: float = 0.08    # m: how far a landing may move from its nominal place (step adjustment)
     adjust_until: float = 0.75       # share of a swing after which its landing is kept
     adjust_speed: float = 0.5        # m/s: how fast an adjusted landing may move during a swing
-    auto_stand: bool = True          # stop once still, the feet side by side
+    auto_stand: bool = True          # a zero command without a gait: stop once still, the feet side by side
     # per step: the share of the last landing's shortfall (where the foot was measured to land against where
     # the command alone would put it) added to the footsteps' velocity; 0: off
     stride_feedback: float = 0.1
@@ -324,7 +325,7 @@ class BipedController:
                              f"envelope of robot {self.robot.name!r}: {env.describe()}")
 
     def set_gait(self, name: str) -> None:
-        """``walk`` steps (in place at a zero command, with auto_stand off); ``stand`` stops at the next touch-down."""
+        """``walk`` steps (in place at a zero command); ``stand`` stops at the next touch-down."""
         if name == "stand":
             self.scheduler.request_stop()
         elif name in WALK_GAITS:
@@ -354,7 +355,7 @@ class BipedController:
             if sch.walking and not sch.stopping:
                 sch.request_stop()
             return
-        if not cmd.is_zero or not still or (cmd.gait in WALK_GAITS and not self.options.auto_stand):
+        if not cmd.is_zero or not still or cmd.gait in WALK_GAITS:   # naming the walk at zero: in place
             if not sch.walking or sch.stopping:
                 self._request_walk(b)
             return
