@@ -69,8 +69,8 @@ def test_the_g1_walks_with_its_yaw_momentum_cancelled():
 
 
 def test_menagerie_g1_walks_03():
-    """Menagerie's G1 at 0.3 m/s with the default options: the arm swing carries half the legs' yaw
-    momentum back (docs/walking-bipeds.md) and the stride feedback. Without the swing its stance foot
+    """Menagerie's G1 at 0.3 m/s with the default options: the arm swing carries three quarters of the
+    legs' yaw momentum back (docs/walking-bipeds.md) and the stride feedback. Without the swing its stance foot
     spins on its toe (no torsional friction, three close contact points) and it falls at 6.5 s."""
     from wbik.sim import Simulation
     from wbik.sim.lockstep import Lockstep
@@ -119,11 +119,13 @@ def _late_walk(gain: float, seconds: float) -> tuple[float | None, float]:
     return None, float((x[-1] - x[-2500]) / 5.0)
 
 
-def test_half_the_swing_survives_a_loop_as_late_as_the_wire():
+def test_the_default_swing_survives_a_loop_as_late_as_the_wire():
     """The swing moves joints the loop controls only as well as it is timely: at full gain, 12–18 ms of
     loop delay turn it into a yaw rocking of its own and Menagerie's G1 falls (here at 11.7 s; over the wire
-    in real time, in 2 runs of 2); at half gain, the default, it walks (docs/walking-bipeds.md)."""
-    fell, vx = _late_walk(0.5, 14.0)
+    in real time, in 2 runs of 2); at the default three quarters it walks (docs/walking-bipeds.md)."""
+    default = biped_options(load_robot("g1")).arm_swing.gain
+    assert 0.0 < default < 1.0
+    fell, vx = _late_walk(default, 14.0)
     assert fell is None and abs(vx - 0.2) <= 0.15 * 0.2, (fell, vx)
     fell_full, _ = _late_walk(1.0, 14.0)
     assert fell_full is not None

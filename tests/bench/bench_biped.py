@@ -496,7 +496,7 @@ def run(args) -> list[dict]:
                          "value": float("nan"), "unit": "%", "target": "runs", "passed": False})
             continue
         value, unit, ok, target = judge(s, r)
-        what = "velocity error (whole strides, last 5 s)" if unit == "%" else "drift"
+        what = {"%": "velocity error (whole strides, last 5 s)", "m": "drift"}.get(unit, "largest roll/pitch")
         row = {"section": "biped", "metric": f"{head}: {what}", "value": value, "unit": unit,
                "anchor": {"name": "missed ticks", "value": r["missed_share"], "unit": "%"}}
         if judged:

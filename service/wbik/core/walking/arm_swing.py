@@ -39,10 +39,11 @@ from ..robot import Robot
 
 @dataclass
 class ArmSwingOptions:
-    # share of the legs' yaw momentum the upper body carries the other way (0: off). Half of it lets
-    # Menagerie's G1 walk 0.3 m/s; all of it made the walks fall once the loop is 12-18 ms late (the wire's
-    # worst), half of it does not (docs/walking-bipeds.md)
-    gain: float = 0.5
+    # share of the legs' yaw momentum the upper body carries the other way (0: off). Three quarters of it
+    # let Menagerie's G1 walk 0.3 m/s, also with the loop late and missing ticks; all of it made the walks
+    # fall once the loop is 12-18 ms late, half of it held less in a loop that misses ticks
+    # (docs/walking-bipeds.md)
+    gain: float = 0.75
     leak_tau: float = 0.5      # s: the swing's offsets return to the standing pose with this time constant
     # > 0: the offsets are a posture target of their own with this weight (1/rad) on the upper body's joints;
     # 0: they move the posture's own reference (its light weights on the arms, 3e-3: the IK still uses the arms
