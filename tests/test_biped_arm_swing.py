@@ -87,8 +87,8 @@ def test_menagerie_g1_walks_03():
 
 def _late_walk(gain: float, seconds: float) -> tuple[float | None, float]:
     """Menagerie's G1 walking vx 0.2 with the loop as late as the wire at its worst: each setpoint applied
-    3 ticks late, each measurement 6 ticks old (its age given), a fifth of the ticks handed the previous one
-    again. (time of the fall or None, forward speed over the last 5 s)."""
+    3 ticks late, each measurement 6 ticks old (its age given: a repeated one is older), a fifth of the
+    ticks handed the previous one again. (time of the fall or None, forward speed over the last 5 s)."""
     import collections
 
     from wbik.sim import Simulation
@@ -106,7 +106,7 @@ def _late_walk(gain: float, seconds: float) -> tuple[float | None, float]:
     x, handed = [], inbox[0]
     for k in range(int(round(seconds / 0.002))):
         handed = handed if rng.random() < 0.2 else inbox[0]
-        s = ctl.tick(0.002, BaseCommand(0.2) if k * 0.002 >= 1.0 else BaseCommand(), handed, 0.012)
+        s = ctl.tick(0.002, BaseCommand(0.2) if k * 0.002 >= 1.0 else BaseCommand(), handed, k * 0.002 - handed.time)
         outbox.append(s.motor)
         if len(outbox) > 3:
             sim.command(outbox.popleft())
@@ -127,7 +127,7 @@ def test_the_default_swing_survives_a_loop_as_late_as_the_wire():
     assert 0.0 < default < 1.0
     fell, vx = _late_walk(default, 14.0)
     assert fell is None and abs(vx - 0.2) <= 0.15 * 0.2, (fell, vx)
-    fell_full, _ = _late_walk(1.0, 14.0)
+    fell_full, _ = _late_walk(1.0, 14.0)   # why the default is not 1 (if it walks now, say so in the docs)
     assert fell_full is not None
 
 

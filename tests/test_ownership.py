@@ -88,7 +88,7 @@ def test_a_second_service_refuses_then_takes_over_and_the_two_streams_never_over
             started(second)
             assert first.wait(30) == Exit.DISPLACED
             # its one line (besides the loop's own warnings: on a busy machine it may say it missed ticks)
-            err = "".join(line for line in first.stderr.read().splitlines(keepends=True) if " WARNING " not in line)
+            err = "".join(line for line in first.stderr.read().splitlines(keepends=True) if "of its ticks" not in line)
             assert err.count("\n") == 1 and "wbik serve: error: wbik/go1 was taken over by another wbik service" in err
             assert "stopped streaming setpoints" in err
             # the second's own setpoints (its ticks start at 0), counted after the first's last one seen: counted

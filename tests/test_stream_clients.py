@@ -126,6 +126,9 @@ def test_teleop_keys():
     assert gaits == ("walk",) and apply_key(s, "g", height, gaits).gait == "walk"
     assert apply_key(s, "2", height, gaits) == s and apply_key(s, "1", height, gaits).gait == "walk"
     assert apply_key(s, "-", height, gaits).height == pytest.approx(0.78)
+    walking = apply_key(apply_key(s, "g", height, gaits), "KEY_UP", height, gaits)
+    assert apply_key(walking, " ", height, gaits).gait is None   # stopping: no stepping in place
+    assert apply_key(apply_key(s, "g"), " ").gait == "trot"      # a quadruped keeps its pick (it stands by itself)
     assert _robot_keys(stream_pb2.RobotState())[1] == ("trot", "walk", "pace", "bound")
     for _ in range(30):
         s = apply_key(s, "KEY_UP")

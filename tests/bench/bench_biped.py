@@ -389,6 +389,12 @@ def velocity_window(robot: str, last: float = 5.0) -> float:
     return stride * max(1, math.floor(last / stride + 1e-9))
 
 
+def _measured(scenario) -> str:
+    """What a scenario's row measures (by the scenario: a fall leaves no unit to tell it by)."""
+    spec = scenario[3]
+    return {"stand": "drift", "inplace": "largest roll/pitch"}.get(spec, "velocity error (whole strides, last 5 s)")
+
+
 def judge(scenario, r: dict) -> tuple[float, str, bool, str]:
     """(value, unit, passed, target) of one physics scenario from its truth trace."""
     name, robot, model, spec, push = scenario
@@ -473,9 +479,7 @@ def run(args) -> list[dict]:
     cpu = sim_s = 0.0
     for s, r in zip(scenarios, results):
         value, unit, ok, target = judge(s, r)
-        rows.append({"section": "biped", "metric": f"{MODEL_NAMES[(s[1], s[2])]}, {s[0]}, lockstep: "
-                                                   + ("velocity error (whole strides, last 5 s)" if unit == "%" else
-                                                      "drift" if unit == "m" else "largest roll/pitch"),
+        rows.append({"section": "biped", "metric": f"{MODEL_NAMES[(s[1], s[2])]}, {s[0]}, lockstep: {_measured(s)}",
                      "value": value, "unit": unit, "target": target, "passed": bool(ok)})
         cpu += r["cpu_s"]
         sim_s += r["sim_s"]
@@ -496,14 +500,13 @@ def run(args) -> list[dict]:
                          "value": float("nan"), "unit": "%", "target": "runs", "passed": False})
             continue
         value, unit, ok, target = judge(s, r)
-        what = {"%": "velocity error (whole strides, last 5 s)", "m": "drift"}.get(unit, "largest roll/pitch")
-        row = {"section": "biped", "metric": f"{head}: {what}", "value": value, "unit": unit,
-               "anchor": {"name": "missed ticks", "value": r["missed_share"], "unit": "%"}}
+        what = _measured(s)
+        fell = r["fell"]
+        missed = "missed ticks" + ("" if judged or fell is None else f" (fell at {fell:.1f} s)")
+        row = {"section": "biped", "metric": f"{head}: {what}" + ("" if judged else " [reported]"),
+               "value": value, "unit": unit, "anchor": {"name": missed, "value": r["missed_share"], "unit": "%"}}
         if judged:
             row.update(target=target, passed=bool(ok))
-        else:
-            fell = r["fell"]
-            row["metric"] += " [reported: " + ("no fall]" if fell is None else f"fell at {fell:.1f} s]")
         rows.append(row)
     return rows
 

@@ -256,13 +256,17 @@ class _MissedWindow:
     def __init__(self, namespace: str, period: float):
         self.namespace, self.period = namespace, period
         self.warned_at = -math.inf
-        self.restart(time.monotonic())
+        self.restart(None)
 
-    def restart(self, now: float) -> None:
+    def restart(self, now: float | None) -> None:
+        """A new window from ``now`` (None: from the next tick, whose own lateness is not counted)."""
         self.start, self.ticks, self.missed = now, 0, 0
         self.compute: list[float] = []
 
     def add(self, now: float, missed: int, compute: float) -> None:
+        if self.start is None:  # the first tick of the loop or after idling: its slot is where the window starts
+            self.start = now
+            return
         self.ticks += 1
         self.missed += missed
         self.compute.append(compute)
@@ -579,7 +583,7 @@ class StreamService:
                     log.info("walking loop of %s active", self.namespace)
                     t0, k = now, 0
                     first_dt = max(period, now - last_tick)
-                    window.restart(now)
+                    window.restart(None)
                 else:
                     first_dt = None
                 due = t0 + k * period
@@ -614,8 +618,6 @@ class StreamService:
                 continue
             failing_since = None
             compute = time.perf_counter() - start
-            if not self.options.lockstep and not self.idle:
-                window.add(now, missed, compute)
             self.ticks += 1
             last_tick = self.last_tick_at = now
             last_state = s
@@ -628,6 +630,8 @@ class StreamService:
             else:
                 idle_logged = None
                 self._emit(tick, prev_q, publish=True)
+                if not self.options.lockstep:   # after the setpoints are out: a warning may be logged
+                    window.add(now, missed, compute)
             prev_q = s.q
             if self._token is None and self.key_alive is not None and not self._stop.is_set():
                 self._token = self._session.liveliness().declare_token(self.key_alive)  # the loop runs: say so
@@ -660,8 +664,8 @@ class StreamService:
             joints = self._joints_msg(t.state, prev_q, t.dt, stamp)
         except Exception as exc:
             return self._tick_fault("building the tick's messages", exc)
-        if publish:
-            self._put(self._pub_joints, joints)
+        if publish and not self._put(self._pub_joints, joints):
+            publish = False  # one fault per tick: the state is not tried after the setpoints failed
         try:
             state = self._state_msg(t, stamp)
         except Exception as exc:
@@ -672,13 +676,15 @@ class StreamService:
         self._tap(self.key_joints, stream_pb2.JointSetpoints, joints, stamp)
         self._tap(self.key_state, stream_pb2.RobotState, state, stamp)
 
-    def _put(self, publisher: zenoh.Publisher, data: bytes) -> None:
-        """Publish ``data``; a failure is a tick fault (unless the session is closing under us)."""
+    def _put(self, publisher: zenoh.Publisher, data: bytes) -> bool:
+        """Publish ``data``; a failure is a tick fault (unless the session is closing under us): False."""
         try:
             publisher.put(data)
+            return True
         except Exception as exc:
             if not self._stop.is_set():
                 self._tick_fault("publishing", exc)
+            return False
 
     def _joints_msg(self, s: WalkingState, prev_q: np.ndarray, dt: float, stamp: int) -> bytes:
         """JointSetpoints bytes: positions and velocities per joint, the feedforward when computed."""

@@ -40,8 +40,8 @@ from ..robot import Robot
 @dataclass
 class ArmSwingOptions:
     # share of the legs' yaw momentum the upper body carries the other way (0: off). Three quarters of it
-    # let Menagerie's G1 walk 0.3 m/s, also with the loop late and missing ticks; all of it made the walks
-    # fall once the loop is 12-18 ms late, half of it held less in a loop that misses ticks
+    # let Menagerie's G1 walk 0.3 m/s, also in all but the harshest of the late loops tried; all of it made
+    # the walks fall once the loop is 12-18 ms late, half of it held less in a loop that misses ticks
     # (docs/walking-bipeds.md)
     gain: float = 0.75
     leak_tau: float = 0.5      # s: the swing's offsets return to the standing pose with this time constant

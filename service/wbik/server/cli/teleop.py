@@ -63,8 +63,8 @@ def apply_key(s: TeleopState, key: str, stand_height: float = 0.265,
         return replace(s, gait=gaits[(i + 1) % len(gaits)])
     if key in ("1", "2", "3", "4"):
         return replace(s, gait=gaits[int(key) - 1]) if int(key) <= len(gaits) else s
-    if key == " ":
-        return replace(s, vx=0.0, vy=0.0, wz=0.0)
+    if key == " ":   # a biped named "walk" would step in place: stopping hands the gait back to the service
+        return replace(s, vx=0.0, vy=0.0, wz=0.0, gait=None if gaits == BIPED_GAITS else s.gait)
     if key == "s":
         return replace(s, vx=0.0, vy=0.0, wz=0.0, standing=True)
     if key in ("+", "="):
@@ -76,8 +76,8 @@ def apply_key(s: TeleopState, key: str, stand_height: float = 0.265,
     return s
 
 
-HELP = ("↑/↓ forward/back  ←/→ sideways  a/d rotate  g gait  1-4 trot/walk/pace/bound  space stop  s stand  "
-        "+/- height  q quit")
+HELP = ("↑/↓ forward/back  ←/→ sideways  a/d rotate  g gait  1-4 trot/walk/pace/bound (a biped: walk)  space stop  "
+        "s stand  +/- height  q quit")
 
 
 def status_lines(s: TeleopState, state) -> list[str]:
@@ -100,7 +100,8 @@ def status_lines(s: TeleopState, state) -> list[str]:
 
 def _robot_keys(state) -> tuple[float, tuple[str, ...]]:
     """(stand_height, gaits) for :func:`apply_key` from the robot's latest state: its base's height
-    target, and a biped's gaits when the state reports a support phase (the Go1's before any state)."""
+    target (the height above flat ground; on a terrain, plus the ground's height there), and a biped's
+    gaits when the state reports a support phase (the Go1's before any state)."""
     if state is None:
         return 0.265, GAIT_CYCLE
     return state.base.position.z, BIPED_GAITS if state.support else GAIT_CYCLE
